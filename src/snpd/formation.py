@@ -1,0 +1,309 @@
+"""Leader-follower formation kinematics and control (paper Sec. 2, eqs 1-4, and Sec. 4).
+
+Pure functions on numpy arrays with leading batch dimensions (a pose is ``(..., 3)`` =
+``(x, y, theta)``), and :class:`FormationController`, which holds two :class:`~snpd.neuron.SNPD`
+per follower: ``u_x`` from ``e_x = x* - xh`` and ``u_y`` from ``e_y = y* - yh``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from snpd.errors import NonFiniteInputError, ParameterError
+from snpd.neuron import SNPD
+
+__all__ = [
+    "wrap_angle",
+    "relative_pose",
+    "world_pose",
+    "offset_point",
+    "offset_point_rate",
+    "follower_command",
+    "saturate",
+    "Limits",
+    "NeuronParams",
+    "ControllerParams",
+    "ControlOutput",
+    "FormationController",
+    "LeaderVelocityEstimator",
+]
+
+
+def wrap_angle(a: Any) -> np.ndarray:
+    """Wrap angles to (-pi, pi]."""
+    a = np.asarray(a, dtype=float)
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)
+
+
+def relative_pose(leader_pose: Any, follower_pose: Any) -> np.ndarray:
+    """Follower pose in the leader's frame, eq (1); ``theta_ij = theta_j - theta_i`` wrapped.
+
+    Returns an array ``(..., 3)`` = ``(x_ij, y_ij, theta_ij)``.
+    """
+    li = np.asarray(leader_pose, dtype=float)
+    fj = np.asarray(follower_pose, dtype=float)
+    dx = fj[..., 0] - li[..., 0]
+    dy = fj[..., 1] - li[..., 1]
+    c, s = np.cos(li[..., 2]), np.sin(li[..., 2])
+    x_ij = c * dx + s * dy
+    y_ij = -s * dx + c * dy
+    return np.stack(np.broadcast_arrays(x_ij, y_ij, wrap_angle(fj[..., 2] - li[..., 2])), axis=-1)
+
+
+def world_pose(leader_pose: Any, rel_pose: Any) -> np.ndarray:
+    """Inverse of eq (1): the follower's world pose from the leader's pose and ``(x_ij, y_ij, theta_ij)``."""
+    li = np.asarray(leader_pose, dtype=float)
+    r = np.asarray(rel_pose, dtype=float)
+    c, s = np.cos(li[..., 2]), np.sin(li[..., 2])
+    x = li[..., 0] + c * r[..., 0] - s * r[..., 1]
+    y = li[..., 1] + s * r[..., 0] + c * r[..., 1]
+    return np.stack(np.broadcast_arrays(x, y, wrap_angle(li[..., 2] + r[..., 2])), axis=-1)
+
+
+def offset_point(rel_pose: Any, d: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Control point at distance ``d`` ahead of the follower, in the leader frame, eq (2)."""
+    r = np.asarray(rel_pose, dtype=float)
+    return r[..., 0] + d * np.cos(r[..., 2]), r[..., 1] + d * np.sin(r[..., 2])
+
+
+def offset_point_rate(
+    rel_pose: Any, follower_velocity: Any, leader_velocity: Any, d: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """Time derivative of the offset point, eq (3).
+
+    ``follower_velocity`` and ``leader_velocity`` are ``(..., 2)`` = ``(v, omega)`` in each robot's
+    own frame. Returns ``(dxh/dt, dyh/dt)``.
+    """
+    r = np.asarray(rel_pose, dtype=float)
+    fv = np.asarray(follower_velocity, dtype=float)
+    lv = np.asarray(leader_velocity, dtype=float)
+    xh, yh = offset_point(r, d)
+    c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
+    vj, wj = fv[..., 0], fv[..., 1]
+    vi, wi = lv[..., 0], lv[..., 1]
+    return c * vj - d * s * wj - vi + wi * yh, s * vj + d * c * wj - wi * xh
+
+
+def follower_command(u: Any, rel_pose: Any, leader_velocity: Any, d: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Follower velocities ``(v_j, w_j)`` that make ``dxh/dt = u_x``, ``dyh/dt = u_y``, eq (4).
+
+    ``u`` is ``(..., 2)`` = ``(u_x, u_y)``; ``leader_velocity`` is ``(..., 2)`` = ``(v_i, omega_i)``.
+    Before saturation.
+    """
+    u = np.asarray(u, dtype=float)
+    r = np.asarray(rel_pose, dtype=float)
+    lv = np.asarray(leader_velocity, dtype=float)
+    xh, yh = offset_point(r, d)
+    vi, wi = lv[..., 0], lv[..., 1]
+    b1 = u[..., 0] + vi - wi * yh
+    b2 = u[..., 1] + wi * xh
+    c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
+    return c * b1 + s * b2, (-s * b1 + c * b2) / d
+
+
+def saturate(v: Any, w: Any, v_max: Any, w_max: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clip ``|v| <= v_max`` and ``|w| <= w_max`` independently (paper Sec. 5).
+
+    Returns ``(v_sat, w_sat, clipped)`` where ``clipped`` is true where either was limited.
+    Non-finite commands become zero: a NaN must never reach a motor.
+    """
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(w, dtype=float)
+    finite = np.isfinite(v) & np.isfinite(w)
+    vs = np.where(finite, np.clip(np.nan_to_num(v), -v_max, v_max), 0.0)
+    ws = np.where(finite, np.clip(np.nan_to_num(w), -w_max, w_max), 0.0)
+    return vs, ws, (vs != v) | (ws != w)
+
+
+def _positive(name: str, value: Any) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, value, "must be a number") from exc
+    if not np.isfinite(f) or f <= 0:
+        raise ParameterError(name, value, "must be a finite number > 0")
+    return f
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Command limits applied before a command leaves the controller. Paper Sec. 5: 0.2 m/s, 0.9 rad/s."""
+
+    v_max: float = 0.2
+    w_max: float = 0.9
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "v_max", _positive("limits.v_max", self.v_max))
+        object.__setattr__(self, "w_max", _positive("limits.w_max", self.w_max))
+
+
+@dataclass(frozen=True)
+class NeuronParams:
+    """EKF settings of one SNPD (paper Sec. 5). ``w0`` is not given by the paper: 0 is our choice."""
+
+    R: float = 1e-3
+    eta: float = 0.1
+    lam: float = 1e-3
+    P0: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 0.0), (0.0, 1.0))
+    Q: tuple[tuple[float, float], tuple[float, float]] = ((0.01, 0.0), (0.0, 0.01))
+    w0: tuple[float, float] = (0.0, 0.0)
+
+    def make(self) -> SNPD:
+        return SNPD(R=self.R, eta=self.eta, lam=self.lam, P0=np.array(self.P0), Q=np.array(self.Q), w0=self.w0)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of :class:`FormationController`.
+
+    ``reference`` (x*, y*) = (-0.6, 0) is the paper's. ``d`` is not given by the paper: 0.1 m is our
+    choice (the offset point stays within the Waffle Pi's footprint, and ``w = .../d`` stays moderate).
+    ``leader_velocity``: ``"commanded"`` (the leader's commanded velocity as feedforward, the default)
+    or ``"estimated"`` (from successive leader poses, smoothed with ``velocity_filter_tau`` seconds).
+    """
+
+    reference: tuple[float, float] = (-0.6, 0.0)
+    d: float = 0.1
+    neuron_x: NeuronParams = field(default_factory=NeuronParams)
+    neuron_y: NeuronParams = field(default_factory=NeuronParams)
+    limits: Limits = field(default_factory=Limits)
+    leader_velocity: str = "commanded"
+    velocity_filter_tau: float = 0.2
+
+    def __post_init__(self) -> None:
+        _positive("controller.d", self.d)
+        ref = np.asarray(self.reference, dtype=float)
+        if ref.shape[-1:] != (2,) or not np.all(np.isfinite(ref)):
+            raise ParameterError("controller.reference", self.reference, "must be finite (x*, y*) pairs")
+        if self.leader_velocity not in ("commanded", "estimated"):
+            raise ParameterError(
+                "controller.leader_velocity", self.leader_velocity, "must be 'commanded' or 'estimated'"
+            )
+        _positive("controller.velocity_filter_tau", self.velocity_filter_tau)
+
+
+@dataclass
+class ControlOutput:
+    """Everything one control step computed (arrays with the controller's batch shape)."""
+
+    v: np.ndarray
+    w: np.ndarray
+    v_raw: np.ndarray
+    w_raw: np.ndarray
+    saturated: np.ndarray
+    e_x: np.ndarray
+    e_y: np.ndarray
+    u_x: np.ndarray
+    u_y: np.ndarray
+    xh: np.ndarray
+    yh: np.ndarray
+    rel_pose: np.ndarray
+    weights_x: np.ndarray
+    weights_y: np.ndarray
+    P_x: np.ndarray
+    P_y: np.ndarray
+    leader_velocity: np.ndarray
+
+
+class LeaderVelocityEstimator:
+    """Leader body velocity ``(v, omega)`` from successive measured poses, with a first-order filter.
+
+    Used when the leader's commanded velocity is not available to the controller.
+    """
+
+    def __init__(self, tau: float = 0.2) -> None:
+        self.tau = _positive("tau", tau)
+        self.reset()
+
+    def reset(self) -> None:
+        self._pose: np.ndarray | None = None
+        self._t: float | None = None
+        self.estimate: np.ndarray | None = None
+
+    def update(self, pose: Any, t: float) -> np.ndarray:
+        pose = np.asarray(pose, dtype=float)
+        if self._pose is None or self._t is None or t <= self._t:
+            est = np.zeros(pose.shape[:-1] + (2,))
+            if self.estimate is None:
+                self.estimate = est
+            self._pose, self._t = pose, t
+            return self.estimate
+        dt = t - self._t
+        dx = pose[..., 0] - self._pose[..., 0]
+        dy = pose[..., 1] - self._pose[..., 1]
+        heading = self._pose[..., 2]
+        v = (np.cos(heading) * dx + np.sin(heading) * dy) / dt
+        w = wrap_angle(pose[..., 2] - self._pose[..., 2]) / dt
+        raw = np.stack([v, w], axis=-1)
+        alpha = dt / (self.tau + dt)
+        self.estimate = raw if self.estimate is None else self.estimate + alpha * (raw - self.estimate)
+        self._pose, self._t = pose, t
+        return self.estimate
+
+
+class FormationController:
+    """Two SNPDs per follower driving the offset point to the reference (paper Sec. 4).
+
+    ``step(leader_pose, follower_pose, leader_velocity, t)`` takes measured poses (``(..., 3)``;
+    leading dimensions are followers or independent runs) and, with ``leader_velocity="commanded"``,
+    the leader's commanded ``(v, omega)``; it returns a :class:`ControlOutput` whose ``v``, ``w``
+    are already saturated.
+    """
+
+    def __init__(self, params: ControllerParams | None = None) -> None:
+        self.params = params or ControllerParams()
+        self.neuron_x = self.params.neuron_x.make()
+        self.neuron_y = self.params.neuron_y.make()
+        self.reference = np.asarray(self.params.reference, dtype=float)
+        self._estimator = LeaderVelocityEstimator(self.params.velocity_filter_tau)
+
+    def reset(self) -> None:
+        self.neuron_x.reset()
+        self.neuron_y.reset()
+        self._estimator.reset()
+
+    def step(
+        self,
+        leader_pose: Any,
+        follower_pose: Any,
+        leader_velocity: Any = None,
+        t: float | None = None,
+    ) -> ControlOutput:
+        p = self.params
+        leader_pose = np.asarray(leader_pose, dtype=float)
+        follower_pose = np.asarray(follower_pose, dtype=float)
+        for name, arr in (("leader_pose", leader_pose), ("follower_pose", follower_pose)):
+            if arr.shape[-1:] != (3,):
+                raise ParameterError(name, arr.tolist(), f"must have shape (..., 3), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise NonFiniteInputError(name, arr.tolist())
+        if p.leader_velocity == "estimated":
+            if t is None:
+                raise ParameterError("t", t, "a time stamp is needed to estimate the leader's velocity")
+            lv = self._estimator.update(leader_pose, t)
+        else:
+            if leader_velocity is None:
+                raise ParameterError(
+                    "leader_velocity", None, "the commanded leader velocity (v, omega) is required "
+                    "when controller.leader_velocity='commanded'"
+                )
+            lv = np.asarray(leader_velocity, dtype=float)
+            if lv.shape[-1:] != (2,) or not np.all(np.isfinite(lv)):
+                raise NonFiniteInputError("leader_velocity", lv.tolist())
+        rel = relative_pose(leader_pose, follower_pose)
+        xh, yh = offset_point(rel, p.d)
+        e_x = self.reference[..., 0] - xh
+        e_y = self.reference[..., 1] - yh
+        u_x = np.asarray(self.neuron_x.step(e_x))
+        u_y = np.asarray(self.neuron_y.step(e_y))
+        v_raw, w_raw = follower_command(np.stack(np.broadcast_arrays(u_x, u_y), axis=-1), rel, lv, p.d)
+        v, w, sat = saturate(v_raw, w_raw, p.limits.v_max, p.limits.w_max)
+        return ControlOutput(
+            v=v, w=w, v_raw=v_raw, w_raw=w_raw, saturated=sat, e_x=e_x, e_y=e_y, u_x=u_x, u_y=u_y,
+            xh=xh, yh=yh, rel_pose=rel, weights_x=self.neuron_x.w, weights_y=self.neuron_y.w,
+            P_x=self.neuron_x.P, P_y=self.neuron_y.P, leader_velocity=np.broadcast_to(lv, np.shape(v) + (2,)),
+        )

@@ -1,0 +1,209 @@
+"""Single-neuron PD controller trained online by a regularized EKF (paper Sec. 3, eqs 5-12).
+
+The functional core (:func:`neuron_inputs`, :func:`neuron_output`, :func:`ekf_update`) works on
+numpy arrays with optional leading batch dimensions; :class:`SNPD` holds the state of one neuron
+(or of a batch of independent neurons) between control steps.
+
+Shapes, for a batch shape ``B`` (``()`` for a single neuron):
+error ``e``: ``B``; weights ``w``: ``B + (2,)``; covariance ``P``, ``Q``: ``B + (2, 2)``;
+``R``, ``eta``, ``lam``: scalars or broadcastable to ``B``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from snpd.errors import NonFiniteInputError, ParameterError
+
+__all__ = ["SNPD", "neuron_inputs", "neuron_output", "ekf_update", "validate_neuron_params"]
+
+
+def neuron_inputs(e: np.ndarray, e_prev: np.ndarray) -> np.ndarray:
+    """Inputs of the neuron, eqs (6)-(7): ``x1 = e(k)``, ``x2 = e(k) - e(k-1)``.
+
+    Returns ``x`` with shape ``e.shape + (2,)``. This is also ``H(k)`` of eq (12), because the
+    neuron output is linear in its weights.
+    """
+    e = np.asarray(e, dtype=float)
+    return np.stack(np.broadcast_arrays(e, e - e_prev), axis=-1)
+
+
+def neuron_output(w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Neuron output, eq (8): ``u(k) = w1(k) x1(k) + w2(k) x2(k)``."""
+    return w[..., 0] * x[..., 0] + w[..., 1] * x[..., 1]
+
+
+def ekf_update(
+    w: np.ndarray,
+    P: np.ndarray,
+    H: np.ndarray,
+    e: np.ndarray,
+    R: Any,
+    eta: Any,
+    lam: Any,
+    Q: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One regularized EKF training step, eqs (9)-(11) with the weight clamp of Sec. 3.
+
+    ``K = P H (R + H^T P H)^-1`` (9); ``w+ = max(0, (1 - lam) w + eta K e)`` (10 and the clamp);
+    ``P+ = P - K H^T P + Q`` (11). Returns ``(w+, P+, K)``.
+    """
+    R = np.asarray(R, dtype=float)
+    eta = np.asarray(eta, dtype=float)
+    lam = np.asarray(lam, dtype=float)
+    PH = np.einsum("...ij,...j->...i", P, H)
+    innovation_var = R + np.einsum("...i,...i->...", H, PH)
+    K = PH / innovation_var[..., None]
+    w_next = (1.0 - lam)[..., None] * w + (eta * e)[..., None] * K
+    np.maximum(w_next, 0.0, out=w_next)
+    HtP = np.einsum("...j,...jk->...k", H, P)
+    P_next = P - K[..., :, None] * HtP[..., None, :] + Q
+    return w_next, P_next, K
+
+
+def _check_psd(name: str, M: np.ndarray, definite: bool) -> None:
+    if M.shape[-2:] != (2, 2):
+        raise ParameterError(name, M.tolist(), f"must be a 2x2 matrix (or a batch of them), got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ParameterError(name, M.tolist(), "must be finite")
+    if not np.allclose(M, np.swapaxes(M, -1, -2), rtol=1e-12, atol=1e-15):
+        raise ParameterError(name, M.tolist(), "must be symmetric")
+    eig = np.linalg.eigvalsh(M)
+    tol = 1e-12 * max(1.0, float(np.max(np.abs(M))))
+    if definite and np.any(eig <= 0.0):
+        raise ParameterError(name, M.tolist(), f"must be positive definite (eigenvalues {eig.tolist()})")
+    if not definite and np.any(eig < -tol):
+        raise ParameterError(name, M.tolist(), f"must be positive semi-definite (eigenvalues {eig.tolist()})")
+
+
+def _as_float_array(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(name, value, "must be a number or an array of numbers") from exc
+    return arr
+
+
+def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any) -> dict[str, np.ndarray]:
+    """Validate SNPD parameters; return them as float arrays. Raises :class:`ParameterError`.
+
+    R > 0, eta > 0, 0 <= lam < 1 (each may be an array of per-run values); P0 symmetric positive
+    definite 2x2; Q symmetric positive semi-definite 2x2; w0 two finite values >= 0.
+    """
+    out = {name: _as_float_array(name, v) for name, v in (("R", R), ("eta", eta), ("lam", lam))}
+    for name, arr in out.items():
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(name, arr.tolist(), "must be finite")
+    if np.any(out["R"] <= 0):
+        raise ParameterError("R", out["R"].tolist(), "must be > 0 (variance of the error noise)")
+    if np.any(out["eta"] <= 0):
+        raise ParameterError("eta", out["eta"].tolist(), "must be > 0 (learning rate)")
+    if np.any(out["lam"] < 0) or np.any(out["lam"] >= 1):
+        raise ParameterError("lam", out["lam"].tolist(), "must satisfy 0 <= lam < 1 (regularization gain)")
+    P0a = _as_float_array("P0", P0)
+    Qa = _as_float_array("Q", Q)
+    _check_psd("P0", P0a, definite=True)
+    _check_psd("Q", Qa, definite=False)
+    w0a = _as_float_array("w0", w0)
+    if w0a.shape[-1:] != (2,):
+        raise ParameterError("w0", w0, f"must have 2 entries (w1, w2), got shape {w0a.shape}")
+    if not np.all(np.isfinite(w0a)):
+        raise ParameterError("w0", w0a.tolist(), "must be finite")
+    if np.any(w0a < 0):
+        raise ParameterError("w0", w0a.tolist(), "must be >= 0 (the weights are clamped at zero)")
+    out.update(P0=P0a, Q=Qa, w0=w0a)
+    return out
+
+
+class SNPD:
+    """Single-neuron PD controller whose gains are trained online by a regularized EKF.
+
+    Parameters
+    ----------
+    R : float or array
+        Error-noise variance of the EKF, ``R`` in eq (9). Paper: 0.001.
+    eta : float or array
+        Learning rate, ``eta`` in eq (10). Paper: 0.1.
+    lam : float or array
+        Regularization gain, ``lambda`` in eq (10). Paper: 0.001; ``lam=0`` is the unregularized
+        EKF of the paper's comparison.
+    P0 : (2, 2) array
+        Initial weight-error covariance ``P(0)``. Paper: identity.
+    Q : (2, 2) array
+        Weight process-noise covariance ``Q`` in eq (11). Paper: 0.01 I.
+    w0 : (w1, w2)
+        Initial weights (proportional, derivative). The paper does not state them; 0 is our default.
+
+    Notes
+    -----
+    On the first step after construction or :meth:`reset`, ``e(k-1) := e(k)``, so ``x2 = 0``: the
+    derivative input does not kick on the first sample.
+
+    ``e`` may be a float or an array with leading batch dimensions; the weights and ``P`` then
+    broadcast to one per element, and every element evolves independently. The batch shape is
+    fixed by the first step until :meth:`reset`.
+    """
+
+    def __init__(
+        self,
+        R: Any = 1e-3,
+        eta: Any = 0.1,
+        lam: Any = 1e-3,
+        P0: Any = None,
+        Q: Any = None,
+        w0: Any = (0.0, 0.0),
+        **unknown: Any,
+    ) -> None:
+        if unknown:
+            name = sorted(unknown)[0]
+            raise TypeError(f"SNPD() got an unexpected keyword argument {name!r}")
+        p = validate_neuron_params(
+            R, eta, lam, np.eye(2) if P0 is None else P0, 0.01 * np.eye(2) if Q is None else Q, w0
+        )
+        self.R, self.eta, self.lam = p["R"], p["eta"], p["lam"]
+        self.P0, self.Q, self.w0 = p["P0"], p["Q"], p["w0"]
+        self.reset()
+
+    def reset(self) -> None:
+        """Return to the initial weights and covariance, and forget the previous error."""
+        self.w = self.w0.copy()
+        self.P = self.P0.copy()
+        self.K = np.zeros_like(self.w0)
+        self.e_prev: np.ndarray | None = None
+        self.x = np.zeros_like(self.w0)
+        self.u: np.ndarray | float = 0.0
+        self.k = 0
+
+    def step(self, e: Any) -> np.ndarray | float:
+        """Advance one control step with the error ``e(k)`` (eq 5); return ``u(k)`` (eq 8).
+
+        ``u(k)`` uses the weights ``w(k)``; afterwards ``self.w`` is ``w(k+1)`` (eq 10, clamped),
+        ``self.P`` is ``P(k+1)`` (eq 11) and ``self.K`` is ``K(k)`` (eq 9).
+        A non-finite ``e`` raises :class:`NonFiniteInputError` and leaves the state untouched.
+        """
+        e_arr = np.asarray(e, dtype=float)
+        if not np.all(np.isfinite(e_arr)):
+            raise NonFiniteInputError("e", e)
+        batch = np.broadcast_shapes(e_arr.shape, self.w.shape[:-1])
+        e_prev = e_arr if self.e_prev is None else self.e_prev
+        x = neuron_inputs(e_arr, e_prev)
+        w = np.broadcast_to(self.w, batch + (2,))
+        P = np.broadcast_to(self.P, batch + (2, 2))
+        u = neuron_output(w, x)
+        self.w, self.P, self.K = ekf_update(w, P, x, e_arr, self.R, self.eta, self.lam, self.Q)
+        self.e_prev = e_arr.copy()
+        self.x = x
+        self.k += 1
+        self.u = float(u) if u.ndim == 0 else u
+        return self.u
+
+    def __repr__(self) -> str:
+        def fmt(a: np.ndarray) -> str:
+            return repr(float(a)) if a.ndim == 0 else repr(a.tolist())
+
+        return (
+            f"SNPD(R={fmt(self.R)}, eta={fmt(self.eta)}, lam={fmt(self.lam)}, "
+            f"P0={self.P0.tolist()!r}, Q={self.Q.tolist()!r}, w0={tuple(self.w0.tolist())!r})"
+        )
