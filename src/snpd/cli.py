@@ -1,20 +1,61 @@
-"""The ``snpd`` command."""
+"""The ``snpd`` command: adaptive leader-follower formation control with a regularized-EKF SNPD."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from snpd.errors import ParameterError
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from snpd.config import load_scenario
+    from snpd.reproduce import reproduce
+    from snpd.report import comparison_table
+
+    overrides: dict = {}
+    if args.duration is not None:
+        overrides["duration"] = args.duration
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    if args.camera is not None:
+        overrides["camera_kind"] = args.camera
+    scenario = load_scenario(args.config, overrides)
+    base = Path(args.config).parent if args.config else None
+    print(f"snpd reproduce: {scenario.duration:g} s, seed {scenario.seed}, camera '{scenario.camera_kind}', "
+          f"lambda {scenario.controller.neuron_x.lam:g} vs 0 -> {args.out}")
+    summary = reproduce(scenario, args.out, base)
+    print(comparison_table(summary))
+    print(f"\nwrote {args.out}/fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json "
+          f"and the run folders regularized/, unregularized/")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="snpd", description=__doc__)
-    parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    rep = sub.add_parser(
+        "reproduce", help="run the paper's experiment (Figs 5-7), regularized vs unregularized",
+        description="Run the paper's Sec. 5 experiment twice (lambda from the config, default 0.001, "
+        "and lambda = 0) from the same seed and start, and write figures, time series and summaries.",
+    )
+    rep.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
+    rep.add_argument("--duration", type=float, help="seconds to simulate (default 50, as the paper)")
+    rep.add_argument("--seed", type=int, help="random seed (default 0)")
+    rep.add_argument("--config", help="YAML file overriding any parameter (see README)")
+    rep.add_argument("--camera", choices=["model", "render"], help="camera: fast noise model (default) or rendered frames + AprilTag detection")
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ParameterError as exc:
+        print(f"snpd {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

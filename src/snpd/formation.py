@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import SNPD
+from snpd.neuron import SNPD, validate_neuron_params
 
 __all__ = [
     "wrap_angle",
@@ -151,6 +151,9 @@ class NeuronParams:
     P0: tuple[tuple[float, float], tuple[float, float]] = ((1.0, 0.0), (0.0, 1.0))
     Q: tuple[tuple[float, float], tuple[float, float]] = ((0.01, 0.0), (0.0, 0.01))
     w0: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        validate_neuron_params(self.R, self.eta, self.lam, self.P0, self.Q, self.w0)
 
     def make(self) -> SNPD:
         return SNPD(R=self.R, eta=self.eta, lam=self.lam, P0=np.array(self.P0), Q=np.array(self.Q), w0=self.w0)

@@ -4,9 +4,11 @@ Defaults and their sources (all "chosen"; the paper gives none of them):
 
 * ``rate`` 30 Hz: a common USB camera rate at 640x480, and the control rate (the controller runs
   on every camera frame).
-* ``latency_frames`` 2 (67 ms at 30 Hz): chosen. Glass-to-host latency of USB (UVC) cameras at
-  30 Hz is typically 50-100 ms (exposure, readout, transfer, decoding); detection and the ROS hop
-  to the robot add a few ms more.
+* ``latency_frames`` 3 (100 ms at 30 Hz), the whole loop from exposure to the wheels: chosen from
+  a latency budget. Glass-to-host latency of USB (UVC) cameras at 30 Hz is typically 50-100 ms
+  (exposure, readout, transfer, decoding), about 2 frames; detection (about 7 ms), the Wi-Fi hop
+  to the robot (5-20 ms) and the OpenCR firmware's 30 Hz motor update (17 ms on average) add about
+  one frame more.
 * ``noise_xy`` 1 mm and ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation:
   chosen from the geometry of the paper's camera. At f = 623.7 px a 0.10 m tag seen from about
   2.5 m spans about 25 px; AprilTag corner noise of about 0.1 px on a real sensor gives about
@@ -31,7 +33,7 @@ __all__ = ["CameraModelParams", "ModelCamera"]
 @dataclass(frozen=True)
 class CameraModelParams:
     rate: float = 30.0
-    latency_frames: int = 2
+    latency_frames: int = 3
     noise_xy: float | tuple[float, ...] = 0.001
     noise_theta: float | tuple[float, ...] = 0.003
     drop_probability: float = 0.01

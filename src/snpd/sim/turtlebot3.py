@@ -131,7 +131,7 @@ class TurtleBot3:
         h = dt / p.substeps
         decay = np.exp(-h / p.wheel_time_constant) if p.wheel_time_constant > 0 else 0.0
         # mean of an exponential approach over one substep, for the exact average velocity
-        mean_frac = (1.0 - decay) * p.wheel_time_constant / h if p.wheel_time_constant > 0 else 1.0
+        mean_frac = (1.0 - decay) * p.wheel_time_constant / h if p.wheel_time_constant > 0 else 0.0
         pose, odom, wheel = st.pose, st.odom, st.wheel
         for _ in range(p.substeps):
             mean_wheel = target + (wheel - target) * mean_frac

@@ -1,0 +1,167 @@
+"""Typed, validated configuration: YAML <-> :class:`~snpd.experiment.Scenario`.
+
+A YAML file overrides any parameter of the defaults; unknown keys and wrongly typed values are
+rejected with the full key path, before anything runs. Under ``controller``, a ``neuron`` mapping
+applies to both neurons and ``neuron_x`` / ``neuron_y`` override one of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from snpd.errors import ParameterError
+from snpd.experiment import Scenario
+from snpd.formation import NeuronParams
+
+__all__ = ["ConfigError", "scenario_from_dict", "scenario_to_dict", "load_scenario", "dump_yaml", "merge"]
+
+
+class ConfigError(ParameterError):
+    """A configuration value is invalid; ``name`` is the full key path (``controller.neuron.R``)."""
+
+
+def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """Recursive dict merge; values of ``override`` win; mappings merge key by key."""
+    out = dict(base)
+    for k, v in override.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _to_plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [_to_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if hasattr(value, "item") and callable(value.item):  # numpy scalar
+        return value.item()
+    return value
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    """The fully resolved scenario as plain YAML-able data (what ``config.yaml`` of a run holds)."""
+    return _to_plain(s)
+
+
+def dump_yaml(s: Scenario) -> str:
+    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_numbers(path: str, v: Any) -> Any:
+    """Nested lists of numbers -> nested tuples; reject anything else."""
+    if isinstance(v, (list, tuple)):
+        return tuple(_check_numbers(f"{path}[{i}]", x) for i, x in enumerate(v))
+    if not _is_number(v):
+        raise ConfigError(path, v, "must be a number")
+    if not math.isfinite(float(v)):
+        raise ConfigError(path, v, "must be finite")
+    return v
+
+
+def _convert(path: str, hint: Any, v: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(v, dict):
+            raise ConfigError(path, v, f"must be a mapping of {hint.__name__} parameters")
+        return _build(hint, v, path)
+    if hint is float:
+        if not _is_number(v):
+            raise ConfigError(path, v, "must be a number")
+        return float(v)
+    if hint is int:
+        if not (isinstance(v, int) and not isinstance(v, bool)):
+            raise ConfigError(path, v, "must be an integer")
+        return v
+    if hint is str:
+        if not isinstance(v, str):
+            raise ConfigError(path, v, "must be a string")
+        return v
+    if hint is dict or origin is dict:
+        if not isinstance(v, dict):
+            raise ConfigError(path, v, "must be a mapping")
+        return v
+    if origin is tuple or origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if origin is not tuple and float in args and _is_number(v):
+            return float(v)
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(path, v, "must be a list of numbers")
+        return _check_numbers(path, v)
+    return v
+
+
+def _build(cls: type, data: dict[str, Any], path: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    prefix = f"{path}." if path else ""
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in names:
+            raise ConfigError(f"{prefix}{key}", value, f"unknown key; known keys: {', '.join(names)}")
+        kwargs[key] = _convert(f"{prefix}{key}", hints[key], value)
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except ParameterError as exc:
+        name = exc.name
+        leaf = name.rsplit(".", 1)[-1]
+        full = f"{prefix}{leaf}" if leaf in names else (name if not path or name.startswith(path) else f"{prefix}{name}")
+        raise ConfigError(full, exc.value, exc.reason) from exc
+
+
+def scenario_from_dict(data: dict[str, Any] | None) -> Scenario:
+    """Defaults overridden by ``data`` (nested mappings), validated. Raises :class:`ConfigError`."""
+    data = dict(data or {})
+    if not isinstance(data, dict):
+        raise ConfigError("<root>", data, "the configuration must be a mapping")
+    ctrl = data.get("controller")
+    if isinstance(ctrl, dict) and "neuron" in ctrl:
+        ctrl = dict(ctrl)
+        both = ctrl.pop("neuron")
+        if not isinstance(both, dict):
+            raise ConfigError("controller.neuron", both, "must be a mapping of neuron parameters")
+        _build(NeuronParams, both, "controller.neuron")  # so an error names the key the user wrote
+        for axis in ("neuron_x", "neuron_y"):
+            own = ctrl.get(axis, {})
+            if not isinstance(own, dict):
+                raise ConfigError(f"controller.{axis}", own, "must be a mapping of neuron parameters")
+            ctrl[axis] = merge(both, own)
+        data["controller"] = ctrl
+    return _build(Scenario, data, "")
+
+
+def load_scenario(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read a YAML file (its keys may sit under a top-level ``snpd:``) and apply ``overrides``."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError("--config", str(p), "no such file")
+        try:
+            loaded = yaml.safe_load(p.read_text())
+        except yaml.YAMLError as exc:
+            raise ConfigError("--config", str(p), f"is not valid YAML: {exc}") from exc
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise ConfigError("--config", str(p), "must contain a mapping of parameters")
+        if set(loaded) == {"snpd"} and isinstance(loaded["snpd"], dict):
+            loaded = loaded["snpd"]
+        data = loaded
+    return scenario_from_dict(merge(data, overrides or {}))

@@ -1,0 +1,240 @@
+"""Scenarios (the paper's Sec. 5 experiment is the default), metrics and run records.
+
+A :class:`Scenario` holds every parameter of one closed-loop run. :func:`run_scenario` builds the
+leader path, robots, camera and controller from it and simulates; :func:`summarize` computes the
+metrics of ``summary.json``; :func:`write_run` writes a run folder (``config.yaml``,
+``timeseries.csv``, ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from snpd.errors import ParameterError
+from snpd.formation import ControllerParams, FormationController, NeuronParams, world_pose
+from snpd.sim.camera_model import CameraModelParams, ModelCamera
+from snpd.sim.loop import run_formation
+from snpd.sim.paths import make_path
+from snpd.sim.turtlebot3 import TurtleBot3Params
+
+__all__ = [
+    "Scenario",
+    "Metrics",
+    "run_scenario",
+    "summarize",
+    "failure_time",
+    "write_run",
+    "timeseries_columns",
+    "with_lambda",
+]
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Thresholds of the metrics. All chosen; ``failure`` follows the definition in the README."""
+
+    converged_error: float = 0.02
+    failure_error: float = 0.1
+    saturation_window: float = 5.0
+    saturation_share: float = 0.5
+    last_window: float = 10.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One closed-loop run.
+
+    ``path`` is a path specification (see :func:`snpd.sim.paths.make_path`); the default circle of
+    radius 0.6 m at 0.1 m/s (chosen: the paper gives no path; leader and follower stay inside the
+    2.6 m x 1.9 m field of view that the paper's camera, f = 623.7 px at 640x480, has from a 2.5 m
+    ceiling). ``follower_initial`` is the follower's start pose in the leader's start frame: the
+    default puts the offset point 0.28 m from the reference (chosen). ``camera_kind`` is ``"model"``
+    (fast noise model) or ``"render"`` (rendered frames through the AprilTag pipeline).
+    """
+
+    duration: float = 50.0
+    seed: int = 0
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    robot: TurtleBot3Params = field(default_factory=TurtleBot3Params)
+    camera: CameraModelParams = field(default_factory=CameraModelParams)
+    camera_kind: str = "model"
+    path: dict[str, Any] = field(default_factory=lambda: {"kind": "circle", "radius": 0.6, "speed": 0.1})
+    follower_initial: tuple[float, float, float] = (-0.9, 0.2, 0.0)
+    metrics: Metrics = field(default_factory=Metrics)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError("duration", self.duration, "must be a finite number of seconds > 0")
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
+            raise ParameterError("seed", self.seed, "must be an integer >= 0")
+        if self.camera_kind not in ("model", "render"):
+            raise ParameterError("camera_kind", self.camera_kind, "must be 'model' or 'render'")
+        fi = np.asarray(self.follower_initial, dtype=float)
+        if fi.shape[-1:] != (3,) or not np.all(np.isfinite(fi)):
+            raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
+        make_path(self.path)  # validates the path specification
+
+
+def with_lambda(s: Scenario, lam: float) -> Scenario:
+    """The same scenario with the regularization gain of both neurons set to ``lam``."""
+    c = s.controller
+    return replace(s, controller=replace(c, neuron_x=replace(c.neuron_x, lam=lam), neuron_y=replace(c.neuron_y, lam=lam)))
+
+
+def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
+    if s.camera_kind == "model":
+        return ModelCamera(s.camera, rng)
+    from snpd.sim.render import make_rendered_camera  # optional: needs the vision dependencies
+
+    return make_rendered_camera(
+        n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames,
+        drop_probability=s.camera.drop_probability,
+    )
+
+
+def run_scenario(s: Scenario, base_dir: str | Path | None = None) -> dict[str, np.ndarray]:
+    """Simulate the scenario; return the time series of :func:`snpd.sim.loop.run_formation`."""
+    path = make_path(s.path, base_dir)
+    rel0 = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
+    follower0 = world_pose(np.asarray(path.initial_pose), rel0)
+    rng = np.random.default_rng(s.seed)
+    camera = _make_camera(s, 1 + rel0.shape[0], rng)
+    controller = FormationController(s.controller)
+    return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot)
+
+
+def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
+    """First time, after the error norm first fell under ``converged_error``, that the error exceeds
+    ``failure_error`` or the trailing ``saturation_window`` (entirely after convergence) is more than
+    ``saturation_share`` saturated. ``None`` if that never happens (or the run never converged)."""
+    below = np.flatnonzero(err < m.converged_error)
+    if below.size == 0:
+        return None
+    k0 = int(below[0])
+    win = max(1, int(round(m.saturation_window * rate)))
+    sat = saturated.astype(float)
+    csum = np.concatenate([[0.0], np.cumsum(sat)])
+    k = np.arange(k0, t.size)
+    too_big = err[k] > m.failure_error
+    full = k - win + 1 >= k0
+    share = np.where(full, (csum[k + 1] - csum[np.maximum(k + 1 - win, 0)]) / win, 0.0)
+    bad = too_big | (full & (share > m.saturation_share))
+    if not np.any(bad):
+        return None
+    return float(t[k[np.argmax(bad)]])
+
+
+def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
+    """Metrics of one run (one entry per follower in ``followers``; the first follower's are also at top level).
+
+    Errors are the true formation errors (from the simulator's ground truth) when available, else
+    the measured ones (a recording of a real run); ``error_source`` says which.
+    """
+    m = s.metrics
+    t = series["t"]
+    rate = s.camera.rate
+    truth = "e_x_true" in series and np.all(np.isfinite(series["e_x_true"]))
+    ex = series["e_x_true"] if truth else series["e_x"]
+    ey = series["e_y_true"] if truth else series["e_y"]
+    last = t >= t[-1] - m.last_window + 0.5 / rate
+    followers = []
+    for j in range(ex.shape[1]):
+        err = np.hypot(ex[:, j], ey[:, j])
+        ok = np.isfinite(err)
+        sat = series["saturated"][:, j]
+
+        def rms(mask):
+            sel = mask & ok
+            return float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
+
+        followers.append({
+            "final_weights": {
+                "x": [float(v) for v in series["weights_x"][-1, j]],
+                "y": [float(v) for v in series["weights_y"][-1, j]],
+            },
+            "max_weights": {
+                "x": [float(v) for v in series["weights_x"][:, j].max(axis=0)],
+                "y": [float(v) for v in series["weights_y"][:, j].max(axis=0)],
+            },
+            "rms_error_m": {"all": rms(np.ones_like(ok)), "last_10s": rms(last)},
+            "max_error_m_last_10s": float(np.max(err[last & ok])) if (last & ok).any() else None,
+            "final_error_m": float(err[ok][-1]) if ok.any() else None,
+            "saturation_fraction": {"all": float(sat.mean()), "last_10s": float(sat[last].mean())},
+            "failure_time_s": failure_time(t, np.where(ok, err, 0.0), sat, m, rate),
+        })
+    out: dict[str, Any] = dict(followers[0])
+    out.update(
+        error_source="ground_truth" if truth else "measured",
+        duration_s=float(t[-1] + 1.0 / rate),
+        frames_valid_fraction=float(np.mean(series["valid"])),
+        lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},
+        followers=followers,
+    )
+    return out
+
+
+def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
+    """Flatten the time series into named CSV columns (one row per control step)."""
+    n_f = series["follower_pose"].shape[1]
+    cols: list[tuple[str, np.ndarray]] = [
+        ("t", series["t"]), ("valid", series["valid"].astype(float)),
+    ]
+    axes = ("x", "y", "theta")
+    for i, a in enumerate(axes):
+        cols.append((f"leader_{a}", series["leader_pose"][:, i]))
+    for i, a in enumerate(axes):
+        cols.append((f"leader_meas_{a}", series["leader_meas"][:, i]))
+    cols += [("leader_v_cmd", series["leader_cmd"][:, 0]), ("leader_w_cmd", series["leader_cmd"][:, 1])]
+    for j in range(n_f):
+        sfx = "" if n_f == 1 else f"_{j + 1}"
+        for i, a in enumerate(axes):
+            cols.append((f"follower_{a}{sfx}", series["follower_pose"][:, j, i]))
+        for i, a in enumerate(axes):
+            cols.append((f"follower_meas_{a}{sfx}", series["follower_meas"][:, j, i]))
+        for name in ("e_x", "e_y", "e_x_true", "e_y_true"):
+            cols.append((name + sfx, series[name][:, j]))
+        for axis in ("x", "y"):
+            cols.append((f"w1_{axis}{sfx}", series[f"weights_{axis}"][:, j, 0]))
+            cols.append((f"w2_{axis}{sfx}", series[f"weights_{axis}"][:, j, 1]))
+            cols.append((f"P11_{axis}{sfx}", series[f"P_{axis}"][:, j, 0, 0]))
+            cols.append((f"P22_{axis}{sfx}", series[f"P_{axis}"][:, j, 1, 1]))
+        for name in ("u_x", "u_y", "v_raw", "w_raw", "v", "w"):
+            cols.append((name + sfx, series[name][:, j]))
+        cols.append(("saturated" + sfx, series["saturated"][:, j].astype(float)))
+    names = [c[0] for c in cols]
+    return names, np.column_stack([c[1] for c in cols])
+
+
+def write_timeseries(path: Path, series: dict[str, np.ndarray]) -> None:
+    names, data = timeseries_columns(series)
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in data:
+            w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+
+
+def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a ``timeseries.csv`` back into named columns (empty cells become NaN)."""
+    with Path(path).open(newline="") as fh:
+        reader = csv.reader(fh)
+        names = next(reader)
+        rows = [[float(v) if v != "" else np.nan for v in row] for row in reader]
+    data = np.array(rows, dtype=float).reshape(-1, len(names))
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def write_run(out_dir: str | Path, series: dict[str, np.ndarray], summary: dict[str, Any], config_yaml: str) -> Path:
+    """Write one run folder: ``config.yaml``, ``timeseries.csv``, ``summary.json``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(config_yaml)
+    write_timeseries(out / "timeseries.csv", series)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return out

@@ -1,0 +1,165 @@
+"""Figures laid out like the paper's Figs 5-7, and the console comparison table.
+
+Every function takes ``runs``: an ordered mapping ``label -> (series, summary)`` where ``series``
+is the time series of a run and ``summary`` its metrics; all variants go on every figure.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: figures are written, never shown
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["plot_errors", "plot_weights", "plot_controls", "write_figures", "comparison_table"]
+
+Runs = Mapping[str, tuple[dict[str, np.ndarray], dict[str, Any]]]
+COLORS = {"regularized": "tab:blue", "unregularized": "tab:red"}
+
+
+def _color(label: str, i: int) -> str:
+    return COLORS.get(label, f"C{i}")
+
+
+def _mark_failure(ax, summary: dict[str, Any], color: str) -> None:
+    tf = summary.get("failure_time_s")
+    if tf is not None:
+        ax.axvline(tf, color=color, ls=":", lw=1.2)
+
+
+def _errors(series: dict[str, np.ndarray], j: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    if "e_x_true" in series and np.all(np.isfinite(series["e_x_true"])):
+        return series["e_x_true"][:, j], series["e_y_true"][:, j]
+    return series["e_x"][:, j], series["e_y"][:, j]
+
+
+def _z(label: str) -> int:
+    # the regularized run is drawn on top: it is the small signal a reader must still see
+    return 3 if label == "regularized" else 2
+
+
+def plot_errors(runs: Runs, path: Path, metrics: Any = None) -> Path:
+    """Fig. 5: formation errors e_x, e_y over time, and the error norm on a log scale."""
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True, gridspec_kw={"height_ratios": [1, 1, 1.2]})
+    for i, (label, (series, summary)) in enumerate(runs.items()):
+        ex, ey = _errors(series)
+        c = _color(label, i)
+        tf = summary.get("failure_time_s")
+        lab = f"{label} (fails at {tf:.1f} s)" if tf is not None else f"{label} (no failure)"
+        for ax, e in zip(axes, (ex, ey, np.hypot(ex, ey))):
+            ax.plot(series["t"], e, color=c, lw=0.9, label=lab, zorder=_z(label))
+            _mark_failure(ax, summary, c)
+    for ax, name in zip(axes, ("x", "y")):
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_ylabel(rf"$e^{{{name}}}_{{ij}}$ [m]")
+    axes[2].set_yscale("log")
+    axes[2].set_ylabel(r"$\|e_{ij}\|$ [m] (log)")
+    if metrics is not None:
+        axes[2].axhline(metrics.converged_error, color="0.4", ls="--", lw=0.8)
+        axes[2].axhline(metrics.failure_error, color="0.2", ls="-.", lw=0.8)
+        axes[2].text(0.005, metrics.converged_error, " converged", transform=axes[2].get_yaxis_transform(),
+                     va="bottom", fontsize=7, color="0.3")
+        axes[2].text(0.005, metrics.failure_error, " failure", transform=axes[2].get_yaxis_transform(),
+                     va="bottom", fontsize=7, color="0.2")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Formation errors (Fig. 5); dotted: failure time")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def plot_weights(runs: Runs, path: Path) -> Path:
+    """Fig. 6: SNPD weights w1 (P gain) and w2 (D gain) of both neurons over time."""
+    fig, axes = plt.subplots(2, 2, figsize=(9.0, 5.6), sharex=True)
+    for i, (label, (series, summary)) in enumerate(runs.items()):
+        c = _color(label, i)
+        for row, axis in enumerate(("x", "y")):
+            w = series[f"weights_{axis}"][:, 0]
+            for col in range(2):
+                axes[row, col].plot(series["t"], w[:, col], color=c, lw=1.2, label=label, zorder=_z(label))
+                _mark_failure(axes[row, col], summary, c)
+    for row, axis in enumerate(("x", "y")):
+        axes[row, 0].set_ylabel(rf"$w_1$ ($u_{axis}$ neuron)")
+        axes[row, 1].set_ylabel(rf"$w_2$ ($u_{axis}$ neuron)")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_title("proportional gain $w_1$")
+    axes[0, 1].set_title("derivative gain $w_2$")
+    axes[0, 0].legend(loc="upper left", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle("SNPD weight adaptation (Fig. 6)")
+    return _save(fig, path)
+
+
+def plot_controls(runs: Runs, path: Path, limits: tuple[float, float] | None = None) -> Path:
+    """Fig. 7: follower commands v_j, omega_j (after saturation) with the limits dashed."""
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
+    for i, (label, (series, summary)) in enumerate(runs.items()):
+        c = _color(label, i)
+        axes[0].plot(series["t"], series["v"][:, 0], color=c, lw=0.8, label=label, zorder=_z(label))
+        axes[1].plot(series["t"], series["w"][:, 0], color=c, lw=0.8, label=label, zorder=_z(label))
+        for ax in axes:
+            _mark_failure(ax, summary, c)
+    if limits is not None:
+        for ax, lim in zip(axes, limits):
+            for sgn in (-1, 1):
+                ax.axhline(sgn * lim, color="k", ls="--", lw=0.8)
+    axes[0].set_ylabel(r"$v_j$ [m/s]")
+    axes[1].set_ylabel(r"$\omega_j$ [rad/s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Follower control inputs (Fig. 7); dashed: saturation limits")
+    axes[0].legend(loc="lower left", fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def write_figures(runs: Runs, out_dir: Path, limits: tuple[float, float] | None = None, metrics: Any = None) -> list[Path]:
+    out_dir = Path(out_dir)
+    return [
+        plot_errors(runs, out_dir / "fig5_errors.png", metrics),
+        plot_weights(runs, out_dir / "fig6_weights.png"),
+        plot_controls(runs, out_dir / "fig7_controls.png", limits),
+    ]
+
+
+def _fmt(v: Any, spec: str = ".4f") -> str:
+    if v is None:
+        return "never"
+    return format(v, spec)
+
+
+def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
+    """A short plain-text table of the key metrics, one column per variant."""
+    rows = [
+        ("final w1 (x, y)", lambda s: f"{s['final_weights']['x'][0]:.2f}, {s['final_weights']['y'][0]:.2f}"),
+        ("final w2 (x, y)", lambda s: f"{s['final_weights']['x'][1]:.3f}, {s['final_weights']['y'][1]:.3f}"),
+        ("RMS error, all [m]", lambda s: _fmt(s["rms_error_m"]["all"])),
+        ("RMS error, last 10 s [m]", lambda s: _fmt(s["rms_error_m"]["last_10s"])),
+        ("max error, last 10 s [m]", lambda s: _fmt(s["max_error_m_last_10s"])),
+        ("saturated, all", lambda s: f"{100 * s['saturation_fraction']['all']:.1f} %"),
+        ("saturated, last 10 s", lambda s: f"{100 * s['saturation_fraction']['last_10s']:.1f} %"),
+        ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
+    ]
+    labels = list(summaries)
+    width = max(len(r[0]) for r in rows)
+    colw = max(16, *(len(label) for label in labels))
+    lines = [" " * width + "".join(f"  {label:>{colw}}" for label in labels)]
+    for name, fn in rows:
+        lines.append(f"{name:<{width}}" + "".join(f"  {fn(summaries[label]):>{colw}}" for label in labels))
+    return "\n".join(lines)

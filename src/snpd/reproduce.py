@@ -1,0 +1,35 @@
+"""The paper's experiment (Sec. 5), regularized and unregularized, from one seed and start."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from snpd.config import dump_yaml
+from snpd.experiment import Scenario, run_scenario, summarize, with_lambda, write_run
+from snpd.report import comparison_table, write_figures
+
+__all__ = ["reproduce", "PAPER_LAMBDA"]
+
+PAPER_LAMBDA = 1e-3  # Sec. 5
+
+
+def reproduce(scenario: Scenario, out_dir: str | Path, base_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run the scenario with its configured lambda ("regularized") and with lambda = 0
+    ("unregularized"); write both run folders, the three figures and a top-level ``summary.json``.
+    Returns the top-level summary."""
+    out = Path(out_dir)
+    variants = {"regularized": scenario, "unregularized": with_lambda(scenario, 0.0)}
+    runs = {}
+    for label, s in variants.items():
+        series = run_scenario(s, base_dir)
+        summary = summarize(series, s)
+        write_run(out / label, series, summary, dump_yaml(s))
+        runs[label] = (series, summary)
+    limits = (scenario.controller.limits.v_max, scenario.controller.limits.w_max)
+    write_figures(runs, out, limits, scenario.metrics)
+    top = {label: summary for label, (_, summary) in runs.items()}
+    (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
+    (out / "comparison.txt").write_text(comparison_table(top) + "\n")
+    return top
