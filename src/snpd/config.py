@@ -19,7 +19,7 @@ from snpd.errors import ParameterError
 from snpd.experiment import Scenario
 from snpd.formation import NeuronParams
 
-__all__ = ["ConfigError", "scenario_from_dict", "scenario_to_dict", "load_scenario", "dump_yaml", "merge"]
+__all__ = ["ConfigError", "scenario_from_dict", "scenario_to_dict", "load_scenario", "read_config_file", "dump_yaml", "merge"]
 
 
 class ConfigError(ParameterError):
@@ -146,22 +146,25 @@ def scenario_from_dict(data: dict[str, Any] | None) -> Scenario:
     return _build(Scenario, data, "")
 
 
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The mapping in a YAML config file (its keys may sit under a top-level ``snpd:``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("--config", str(p), "no such file")
+    try:
+        loaded = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError("--config", str(p), f"is not valid YAML: {exc}") from exc
+    if loaded is None:
+        loaded = {}
+    if not isinstance(loaded, dict):
+        raise ConfigError("--config", str(p), "must contain a mapping of parameters")
+    if set(loaded) == {"snpd"} and isinstance(loaded["snpd"], dict):
+        loaded = loaded["snpd"]
+    return loaded
+
+
 def load_scenario(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Scenario:
-    """Read a YAML file (its keys may sit under a top-level ``snpd:``) and apply ``overrides``."""
-    data: dict[str, Any] = {}
-    if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError("--config", str(p), "no such file")
-        try:
-            loaded = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as exc:
-            raise ConfigError("--config", str(p), f"is not valid YAML: {exc}") from exc
-        if loaded is None:
-            loaded = {}
-        if not isinstance(loaded, dict):
-            raise ConfigError("--config", str(p), "must contain a mapping of parameters")
-        if set(loaded) == {"snpd"} and isinstance(loaded["snpd"], dict):
-            loaded = loaded["snpd"]
-        data = loaded
+    """Read a YAML config file (see :func:`read_config_file`) and apply ``overrides``."""
+    data = read_config_file(path) if path is not None else {}
     return scenario_from_dict(merge(data, overrides or {}))
