@@ -179,11 +179,12 @@ def test_camera_noise_and_drops_statistics():
     true = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 3.1]])
     ms, vs = zip(*(cam.frame(true) for _ in range(20000)))
     ms, vs = np.array(ms), np.array(vs)
-    err = ms - true
+    assert np.all(np.isnan(ms[~vs])) and np.all(np.isfinite(ms[vs]))  # a dropped frame carries no pose
+    err = ms[vs] - true
     err[..., 2] = (err[..., 2] + np.pi) % (2 * np.pi) - np.pi
     np.testing.assert_allclose(err.std(axis=0), [[0.001, 0.001, 0.01], [0.004, 0.004, 0.01]], rtol=0.03)
     assert np.all(np.abs(err.mean(axis=0)) < 3e-4)
-    assert np.all(np.abs(ms[..., 2]) <= np.pi)
+    assert np.all(np.abs(ms[vs][..., 2]) <= np.pi)
     assert vs.mean() == pytest.approx(0.9, abs=0.01)
 
 

@@ -257,10 +257,13 @@ class FormationController:
     are already saturated.
     """
 
-    def __init__(self, params: ControllerParams | None = None) -> None:
+    def __init__(
+        self, params: ControllerParams | None = None, neuron_x: SNPD | None = None, neuron_y: SNPD | None = None
+    ) -> None:
         self.params = params or ControllerParams()
-        self.neuron_x = self.params.neuron_x.make()
-        self.neuron_y = self.params.neuron_y.make()
+        # neurons may be given ready-made, e.g. with per-run parameter arrays for a batch of runs
+        self.neuron_x = neuron_x or self.params.neuron_x.make()
+        self.neuron_y = neuron_y or self.params.neuron_y.make()
         self.reference = np.asarray(self.params.reference, dtype=float)
         self._estimator = LeaderVelocityEstimator(self.params.velocity_filter_tau)
 
@@ -275,18 +278,28 @@ class FormationController:
         follower_pose: Any,
         leader_velocity: Any = None,
         t: float | None = None,
+        active: Any = None,
     ) -> ControlOutput:
+        """One control step. ``active`` (boolean, broadcastable to the batch shape) advances only
+        some elements of a batch; the others keep their neuron state and may have NaN poses."""
         p = self.params
         leader_pose = np.asarray(leader_pose, dtype=float)
         follower_pose = np.asarray(follower_pose, dtype=float)
         for name, arr in (("leader_pose", leader_pose), ("follower_pose", follower_pose)):
             if arr.shape[-1:] != (3,):
                 raise ParameterError(name, arr.tolist(), f"must have shape (..., 3), got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
+            finite = np.all(np.isfinite(arr), axis=-1)
+            if not np.all(finite if active is None else finite | ~np.asarray(active, dtype=bool)):
                 raise NonFiniteInputError(name, arr.tolist())
+        if active is not None:
+            act = np.asarray(active, dtype=bool)[..., None]
+            leader_pose = np.where(act, leader_pose, 0.0)
+            follower_pose = np.where(act, follower_pose, 0.0)
         if p.leader_velocity == "estimated":
             if t is None:
                 raise ParameterError("t", t, "a time stamp is needed to estimate the leader's velocity")
+            if active is not None:
+                raise ParameterError("active", "mask", "a batch mask is not supported with an estimated leader velocity")
             lv = self._estimator.update(leader_pose, t)
         else:
             if leader_velocity is None:
@@ -301,8 +314,8 @@ class FormationController:
         xh, yh = offset_point(rel, p.d)
         e_x = self.reference[..., 0] - xh
         e_y = self.reference[..., 1] - yh
-        u_x = np.asarray(self.neuron_x.step(e_x))
-        u_y = np.asarray(self.neuron_y.step(e_y))
+        u_x = np.asarray(self.neuron_x.step(e_x, active))
+        u_y = np.asarray(self.neuron_y.step(e_y, active))
         v_raw, w_raw = follower_command(np.stack(np.broadcast_arrays(u_x, u_y), axis=-1), rel, lv, p.d)
         v, w, sat = saturate(v_raw, w_raw, p.limits.v_max, p.limits.w_max)
         return ControlOutput(

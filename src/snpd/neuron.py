@@ -172,29 +172,52 @@ class SNPD:
         self.P = self.P0.copy()
         self.K = np.zeros_like(self.w0)
         self.e_prev: np.ndarray | None = None
+        self._started: np.ndarray | bool = False
         self.x = np.zeros_like(self.w0)
         self.u: np.ndarray | float = 0.0
         self.k = 0
 
-    def step(self, e: Any) -> np.ndarray | float:
+    def step(self, e: Any, active: Any = None) -> np.ndarray | float:
         """Advance one control step with the error ``e(k)`` (eq 5); return ``u(k)`` (eq 8).
 
         ``u(k)`` uses the weights ``w(k)``; afterwards ``self.w`` is ``w(k+1)`` (eq 10, clamped),
         ``self.P`` is ``P(k+1)`` (eq 11) and ``self.K`` is ``K(k)`` (eq 9).
         A non-finite ``e`` raises :class:`NonFiniteInputError` and leaves the state untouched.
+
+        ``active`` (boolean, broadcastable to the batch shape) lets a batch advance only some of
+        its elements: the others keep their state exactly, as if ``step`` had not been called for
+        them (their ``e`` is ignored and may be NaN; their returned ``u`` is NaN).
         """
         e_arr = np.asarray(e, dtype=float)
-        if not np.all(np.isfinite(e_arr)):
+        mask = None if active is None else np.asarray(active, dtype=bool)
+        finite = np.isfinite(e_arr)
+        if not np.all(finite if mask is None else finite | ~mask):
             raise NonFiniteInputError("e", e)
-        batch = np.broadcast_shapes(e_arr.shape, self.w.shape[:-1])
-        e_prev = e_arr if self.e_prev is None else self.e_prev
+        shapes = [e_arr.shape, self.w.shape[:-1]] + ([] if mask is None else [mask.shape])
+        batch = np.broadcast_shapes(*shapes)
+        if mask is not None:
+            mask = np.broadcast_to(mask, batch)
+            e_arr = np.where(mask, e_arr, 0.0)  # keeps NaN of idle elements out of the arithmetic
+        # e(k-1) := e(k) for every element that has not stepped yet: no derivative kick
+        e_prev = e_arr if self.e_prev is None else np.where(self._started, self.e_prev, e_arr)
         x = neuron_inputs(e_arr, e_prev)
         w = np.broadcast_to(self.w, batch + (2,))
         P = np.broadcast_to(self.P, batch + (2, 2))
         u = neuron_output(w, x)
-        self.w, self.P, self.K = ekf_update(w, P, x, e_arr, self.R, self.eta, self.lam, self.Q)
-        self.e_prev = e_arr.copy()
-        self.x = x
+        w_next, P_next, K = ekf_update(w, P, x, e_arr, self.R, self.eta, self.lam, self.Q)
+        if mask is None:
+            self.w, self.P, self.K, self.x = w_next, P_next, K, x
+            self.e_prev = e_arr.copy()
+            self._started = np.ones(batch, dtype=bool)
+        else:
+            m1 = mask[..., None]
+            self.w = np.where(m1, w_next, w)
+            self.P = np.where(m1[..., None], P_next, P)
+            self.K = np.where(m1, K, np.broadcast_to(self.K, batch + (2,)))
+            self.x = np.where(m1, x, np.broadcast_to(self.x, batch + (2,)))
+            self.e_prev = np.where(mask, e_arr, np.broadcast_to(e_prev, batch))
+            self._started = mask | self._started
+            u = np.where(mask, u, np.nan)
         self.k += 1
         self.u = float(u) if u.ndim == 0 else u
         return self.u

@@ -19,15 +19,14 @@ Defaults and their sources (all "chosen"; the paper gives none of them):
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from snpd.errors import ParameterError
 
-__all__ = ["CameraModelParams", "ModelCamera"]
+__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera"]
 
 
 @dataclass(frozen=True)
@@ -56,35 +55,71 @@ class CameraModelParams:
         return 1.0 / self.rate
 
 
-class ModelCamera:
-    """Turns true poses ``(..., n_robots, 3)`` into the measurement the controller gets this frame.
+class BatchModelCamera:
+    """The measurement model for a batch of independent runs, each with its own parameters and
+    random streams.
 
-    ``frame(true_poses)`` is called once per camera frame with the poses at exposure time. It returns
-    ``(poses, valid)``: the measurement exposed ``latency_frames`` frames ago with Gaussian noise, and
-    whether that frame exists and was not dropped (``valid`` has the batch shape). Noise standard
-    deviations may be given per robot.
+    ``frame(true_poses)`` is called once per camera frame with the true poses ``(B, n_robots, 3)``
+    at exposure time. It returns ``(poses, valid)``: per run, the measurement exposed
+    ``latency_frames`` frames earlier with Gaussian noise, and whether that frame exists and was not
+    dropped (``valid`` has shape ``(B,)``). Each run draws its noise and its drops from two streams
+    spawned from its own generator, in blocks of frames, so a run's measurements do not depend on
+    the batch it is in.
     """
+
+    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator], chunk: int = 64) -> None:
+        if len(params) != len(rngs) or not params:
+            raise ParameterError("rngs", len(rngs), f"need one generator per run ({len(params)} runs)")
+        self.params = list(params)
+        self.chunk = int(chunk)
+        self._latency = np.array([p.latency_frames for p in params], dtype=int)
+        self._drop = np.array([p.drop_probability for p in params], dtype=float)
+        self._streams = [g.spawn(2) for g in rngs]
+        self._size = int(self._latency.max()) + 1
+        self._runs = np.arange(len(params))
+        self._k = 0
+        self._sigma: np.ndarray | None = None
+
+    def _sigmas(self, n_robots: int) -> np.ndarray:
+        sigma = np.empty((len(self.params), n_robots, 3))
+        for b, p in enumerate(self.params):
+            sigma[b, :, 0] = sigma[b, :, 1] = np.broadcast_to(np.asarray(p.noise_xy, dtype=float), (n_robots,))
+            sigma[b, :, 2] = np.broadcast_to(np.asarray(p.noise_theta, dtype=float), (n_robots,))
+        return sigma
+
+    def _refill(self, n_robots: int) -> None:
+        self._z = np.stack([noise.standard_normal((self.chunk, n_robots, 3)) for noise, _ in self._streams], axis=1)
+        self._u = np.stack([drops.random(self.chunk) for _, drops in self._streams], axis=1)
+
+    def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
+        true_poses = np.asarray(true_poses, dtype=float)
+        n_robots = true_poses.shape[-2]
+        k, i = self._k, self._k % self.chunk
+        if self._sigma is None:
+            self._sigma = self._sigmas(n_robots)
+            self._noisy = np.full((self._size,) + true_poses.shape, np.nan)
+            self._kept = np.zeros((self._size, len(self.params)), dtype=bool)
+        if i == 0:
+            self._refill(n_robots)
+        noisy = true_poses + self._sigma * self._z[i]
+        noisy[..., 2] = np.mod(noisy[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+        self._noisy[k % self._size] = noisy
+        self._kept[k % self._size] = self._u[i] >= self._drop
+        slot = (k - self._latency) % self._size
+        valid = (k >= self._latency) & self._kept[slot, self._runs]
+        meas = np.where(valid[:, None, None], self._noisy[slot, self._runs], np.nan)
+        self._k += 1
+        return meas, valid
+
+
+class ModelCamera:
+    """The measurement model for a single run: ``frame(true_poses (n_robots, 3))`` returns
+    ``(poses (n_robots, 3), valid)``. The same code as a batch of one run."""
 
     def __init__(self, params: CameraModelParams, rng: np.random.Generator) -> None:
         self.params = params
-        self.rng = rng
-        self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
-
-    def reset(self) -> None:
-        self._queue.clear()
+        self._batch = BatchModelCamera([params], [rng])
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
-        p = self.params
-        true_poses = np.asarray(true_poses, dtype=float)
-        n_robots = true_poses.shape[-2]
-        sigma = np.empty((n_robots, 3))
-        sigma[:, 0] = sigma[:, 1] = np.broadcast_to(np.asarray(p.noise_xy, dtype=float), (n_robots,))
-        sigma[:, 2] = np.broadcast_to(np.asarray(p.noise_theta, dtype=float), (n_robots,))
-        noisy = true_poses + sigma * self.rng.standard_normal(true_poses.shape)
-        noisy[..., 2] = np.mod(noisy[..., 2] + np.pi, 2.0 * np.pi) - np.pi
-        batch = true_poses.shape[:-2]
-        kept = self.rng.random(batch) >= p.drop_probability
-        self._queue.append((noisy, kept))
-        if len(self._queue) <= p.latency_frames:
-            return np.full_like(noisy, np.nan), np.zeros(batch, dtype=bool)
-        return self._queue.popleft()
+        meas, valid = self._batch.frame(np.asarray(true_poses, dtype=float)[None])
+        return meas[0], valid[0]
