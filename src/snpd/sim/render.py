@@ -1,0 +1,390 @@
+"""Rendered overhead camera: the camera-in-the-loop digital twin (issue 3).
+
+Every frame is drawn from the true poses -- a textured floor with a reference tag, each robot as a
+TurtleBot3 Waffle Pi-sized box with its official tag36h11 image on top -- through a pinhole camera
+with lens distortion, optical blur, exposure changes, motion blur and sensor noise; the tags are
+then found by the same :class:`snpd.vision.TagDetector` and :class:`snpd.vision.Localizer` a real
+camera uses.
+
+Defaults and their sources:
+
+* intrinsics: the paper's (f = 623.71, Cu = 317.97864, Cv = 257.93234), 640 x 480 (chosen).
+* ``distortion`` (k1, k2) = (-0.05, 0.01): chosen, mild barrel distortion typical of a calibrated USB
+  webcam; the localizer is given the same coefficients, as it would be from a calibration.
+* camera 2.0 m above ``center`` with its optical axis tilted 5 deg: the issue's "about 2 m above
+  the floor, slightly tilted" (chosen). At this height the field of view at the robots' tag height
+  is about 1.9 m x 1.4 m.
+* robot box 0.281 x 0.306 x 0.141 m: TurtleBot3 Waffle Pi dimensions (ROBOTIS spec, L x W x H);
+  the tag lies on top (``TagMount`` default height 0.141 m), tag size 0.10 m (the issue's).
+* reference tag: id 20 (not a robot id), 0.16 m, lying on the floor at ``center + (-0.75, -0.5)``
+  with yaw 0 (chosen: inside the field of view, out of the default paths' way).
+* ``blur_sigma`` 0.6 px, ``read_noise`` 1.5 DN, ``shot_noise`` 0.05 DN/DN, ``exposure_jitter`` 0.05,
+  ``exposure_time`` 10 ms, ``vignetting`` 0.15: chosen, the order of magnitude of an indoor USB
+  camera (a slightly soft lens, a few DN of noise, auto-exposure wobbling by a few per cent,
+  10 ms shutter, darker corners).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+
+from snpd.errors import ParameterError
+from snpd.vision import (
+    CameraModel, Checks, Localizer, RobotTag, TagDetector, TagMount, calibrate_world_from_camera,
+    look_at, planar_to_matrix, rot_x, tag_image, wrap_angle,
+)
+from snpd.vision.localize import FACE_UP, robot_to_tag_matrix
+
+__all__ = [
+    "RenderOptions", "OverheadRenderer", "RenderedCamera", "make_rendered_camera", "render_frame",
+    "default_world_from_camera", "RENDER_DISTORTION",
+]
+
+RENDER_DISTORTION = (-0.05, 0.01, 0.0, 0.0, 0.0)
+ROBOT_SIZE = (0.281, 0.306, 0.141)  # Waffle Pi L x W x H (ROBOTIS spec)
+
+
+def default_world_from_camera(center: Sequence[float] = (0.0, 0.0), height: float = 2.0,
+                              tilt: float = math.radians(5.0)) -> np.ndarray:
+    """A camera ``height`` m above the floor point ``center``, image up = world +y, optical axis
+    tilted by ``tilt`` about the image x axis (it looks slightly towards +y)."""
+    cx, cy = float(center[0]), float(center[1])
+    T = look_at((cx, cy, height), (cx, cy, 0.0), up=(0.0, 1.0, 0.0))
+    T[:3, :3] = T[:3, :3] @ rot_x(-tilt)
+    return T
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    camera: CameraModel = field(default_factory=lambda: CameraModel(distortion=RENDER_DISTORTION))
+    world_from_camera: Any = None           # 4x4; None -> default_world_from_camera(center)
+    center: tuple[float, float] = (0.0, 0.0)
+    camera_height: float = 2.0
+    camera_tilt: float = math.radians(5.0)
+    robots: tuple[RobotTag, ...] | None = None   # None -> robot i carries tag i, default mount
+    robot_size: tuple[float, float, float] = ROBOT_SIZE
+    reference_tag: tuple[int, float, tuple[float, float, float]] | None = (20, 0.16, (-0.75, -0.5, 0.0))
+    blur_sigma: float = 0.6
+    read_noise: float = 1.5
+    shot_noise: float = 0.05
+    exposure_jitter: float = 0.05
+    exposure_time: float = 0.010
+    vignetting: float = 0.15
+    texels_per_cell: int = 8
+
+    def __post_init__(self) -> None:
+        for k in ("camera_height", "blur_sigma", "read_noise", "shot_noise", "exposure_jitter", "exposure_time", "vignetting"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"render.{k}", v, "must be a finite number >= 0")
+        if self.camera_height <= 0:
+            raise ParameterError("render.camera_height", self.camera_height, "must be > 0")
+
+
+def _patch_homography(Kc: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float],
+                      size_px: tuple[int, int]) -> np.ndarray:
+    """Homography from texture pixels (centre at integers) of a planar patch to canvas pixels.
+
+    The patch frame is a tag-like frame: x along texture columns, y along rows, z into the patch,
+    origin at the patch centre; the texture spans ``size_m`` = (width, height) metres.
+    """
+    W, H = size_m
+    w, h = size_px
+    A = np.array([[W / w, 0.0, 0.5 * W / w - 0.5 * W], [0.0, H / h, 0.5 * H / h - 0.5 * H], [0.0, 0.0, 1.0]])
+    M = camera_from_patch[:3, [0, 1, 3]]
+    return Kc @ M @ A
+
+
+class OverheadRenderer:
+    """Draws greyscale uint8 frames of the scene for given robot poses."""
+
+    def __init__(self, n_robots: int, options: RenderOptions | None = None, rng: np.random.Generator | None = None) -> None:
+        if isinstance(n_robots, bool) or not isinstance(n_robots, (int, np.integer)) or n_robots < 1:
+            raise ParameterError("n_robots", n_robots, "must be an integer >= 1")
+        o = options or RenderOptions()
+        self.options = o
+        self.camera = o.camera
+        if o.world_from_camera is None:
+            T = default_world_from_camera(o.center, o.camera_height, o.camera_tilt)
+        else:
+            from snpd.vision import check_transform
+            T = check_transform("render.world_from_camera", o.world_from_camera)
+        self.world_from_camera = T
+        self.camera_from_world = np.linalg.inv(T)
+        robots = o.robots or tuple(RobotTag(f"robot{i}", i) for i in range(n_robots))
+        if len(robots) != n_robots:
+            raise ParameterError("render.robots", len(robots), f"must list {n_robots} robots")
+        self.robots = tuple(robots)
+        rng = rng if rng is not None else np.random.default_rng(0)
+        self._setup_canvas()
+        self._tag_tex = {r.tag_id: tag_image(r.tag_id, o.texels_per_cell).astype(np.float32) / 255.0 * 0.82 + 0.06
+                         for r in self.robots}
+        self._top_tex = self._make_top_texture()
+        self.background = self._render_background(rng)
+
+    # ---- static parts ----------------------------------------------------------------------
+    def _setup_canvas(self) -> None:
+        cam = self.camera
+        W, H = cam.width, cam.height
+        u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+        xn = cam.undistort_pixels(np.stack([u, v], axis=-1))
+        pu = cam.fx * xn[..., 0] + cam.cx
+        pv = cam.fy * xn[..., 1] + cam.cy
+        ox = int(math.ceil(max(0.0, -pu.min()))) + 2
+        oy = int(math.ceil(max(0.0, -pv.min()))) + 2
+        self.canvas_size = (int(math.ceil(pu.max())) + ox + 3, int(math.ceil(pv.max())) + oy + 3)
+        self.offset = (ox, oy)
+        self.Kc = cam.K.copy()
+        self.Kc[0, 2] += ox
+        self.Kc[1, 2] += oy
+        self.map_x = (pu + ox).astype(np.float32)
+        self.map_y = (pv + oy).astype(np.float32)
+        r2 = ((u - cam.cx) / cam.fx) ** 2 + ((v - cam.cy) / cam.fy) ** 2
+        self.vignette = (1.0 - self.options.vignetting * r2 / r2.max()).astype(np.float32)
+
+    def _make_top_texture(self) -> np.ndarray:
+        L, Wd, _ = self.options.robot_size
+        tex = np.full((int(Wd * 400), int(L * 400)), 0.17, np.float32)  # 2.5 mm texels, dark plate
+        cv2.rectangle(tex, (0, 0), (tex.shape[1] - 1, tex.shape[0] - 1), 0.28, 6)
+        return tex
+
+    def _warp(self, canvas: np.ndarray, tex: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float]) -> None:
+        Hm = _patch_homography(self.Kc, camera_from_patch, size_m, (tex.shape[1], tex.shape[0]))
+        h, w = tex.shape
+        corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]]) @ Hm.T
+        if np.any(corners[:, 2] <= 0):
+            return
+        pts = corners[:, :2] / corners[:, 2:]
+        x0, y0 = np.floor(pts.min(axis=0)).astype(int) - 1
+        x1, y1 = np.ceil(pts.max(axis=0)).astype(int) + 2
+        x0, y0 = max(x0, 0), max(y0, 0)
+        x1, y1 = min(x1, canvas.shape[1]), min(y1, canvas.shape[0])
+        if x1 <= x0 or y1 <= y0:
+            return
+        Ht = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]]) @ Hm
+        roi = np.ascontiguousarray(canvas[y0:y1, x0:x1])
+        roi = cv2.warpPerspective(tex, Ht, (x1 - x0, y1 - y0), dst=roi, flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_TRANSPARENT)
+        canvas[y0:y1, x0:x1] = roi
+
+    def _render_background(self, rng: np.random.Generator) -> np.ndarray:
+        o = self.options
+        cw, ch = self.canvas_size
+        # floor: 0.5 m light-grey tiles with grout and a low-contrast mottled texture (4 mm texels)
+        span = 2.0 * o.camera_height * max(self.camera.width, self.camera.height) / self.camera.fx + 1.0
+        n = int(span / 0.004)
+        noise = rng.standard_normal((n // 16 + 1, n // 16 + 1)).astype(np.float32)
+        floor = cv2.resize(noise, (n, n), interpolation=cv2.INTER_CUBIC) * 0.04 + 0.55
+        floor += rng.standard_normal((n, n)).astype(np.float32) * 0.015
+        step = int(0.5 / 0.004)
+        floor[::step, :] = 0.35
+        floor[:, ::step] = 0.35
+        floor = cv2.GaussianBlur(floor, (0, 0), 0.7)
+        canvas = np.zeros((ch, cw), np.float32)
+        cx, cy = o.center
+        floor_T = planar_to_matrix((cx, cy, 0.0))
+        floor_T[:3, :3] = floor_T[:3, :3] @ FACE_UP
+        self._warp(canvas, floor, self.camera_from_world @ floor_T, (n * 0.004, n * 0.004))
+        if o.reference_tag is not None:
+            rid, rsize, rpose = o.reference_tag
+            T = planar_to_matrix(rpose, z=0.0)
+            T[:3, :3] = T[:3, :3] @ FACE_UP
+            tex = tag_image(int(rid), o.texels_per_cell).astype(np.float32) / 255.0 * 0.82 + 0.06
+            self._warp(canvas, tex, self.camera_from_world @ T, (rsize * 1.25, rsize * 1.25))
+        return canvas
+
+    # ---- per frame -----------------------------------------------------------------------------
+    def _draw_robot(self, canvas: np.ndarray, robot: RobotTag, pose: np.ndarray) -> None:
+        L, Wd, Hb = self.options.robot_size
+        h = robot.mount.height
+        T = planar_to_matrix(pose)
+        cw = self.camera_from_world
+        # visible side faces as flat-shaded polygons
+        xs, ys = 0.5 * L, 0.5 * Wd
+        base = np.array([[xs, ys], [-xs, ys], [-xs, -ys], [xs, -ys]])
+        cam_pos = self.world_from_camera[:3, 3]
+        for k in range(4):
+            a, b = base[k], base[(k + 1) % 4]
+            quad = np.array([[a[0], a[1], 0], [b[0], b[1], 0], [b[0], b[1], h], [a[0], a[1], h]])
+            wq = quad @ T[:3, :3].T + T[:3, 3]
+            normal = T[:3, :3] @ np.array([*(0.5 * (a + b)), 0.0])
+            if normal @ (cam_pos - wq.mean(axis=0)) <= 0:
+                continue
+            cq = wq @ cw[:3, :3].T + cw[:3, 3]
+            px = cq @ self.Kc.T
+            px = px[:, :2] / px[:, 2:]
+            shade = 0.10 + 0.06 * (k % 2)
+            cv2.fillConvexPoly(canvas, np.round(px * 16).astype(np.int32), shade, lineType=cv2.LINE_8, shift=4)
+        top = T.copy()
+        top[:3, :3] = T[:3, :3] @ FACE_UP
+        top[:3, 3] = T[:3, :3] @ np.array([0.0, 0.0, h]) + T[:3, 3]
+        self._warp(canvas, self._top_tex, cw @ top, (L, Wd))
+        tagT = T @ robot_to_tag_matrix(robot.mount)
+        self._warp(canvas, self._tag_tex[robot.tag_id], cw @ tagT, (robot.tag_size * 1.25, robot.tag_size * 1.25))
+
+    def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None) -> np.ndarray:
+        """A greyscale uint8 frame for robot poses ``(n, 3)`` (None: no robots); ``velocities`` ``(n, 3)`` (world-frame
+        d/dt of the poses) adds motion blur over the exposure; ``rng`` adds noise and exposure
+        jitter (without it the frame is noise-free)."""
+        o = self.options
+        if poses is None:  # the empty scene (calibration)
+            poses = np.zeros((0, 3))
+        else:
+            poses = np.asarray(poses, dtype=float).reshape(len(self.robots), 3)
+        if not np.all(np.isfinite(poses)):
+            raise ParameterError("poses", poses, "must be finite")
+        canvas = self.background.copy()
+        cam_pos = self.world_from_camera[:3, 3]
+        order = np.argsort(-np.hypot(poses[:, 0] - cam_pos[0], poses[:, 1] - cam_pos[1]))
+        for i in order:
+            pose = poses[i]
+            vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1, 3)[i]
+            n_sub = 1
+            if vel is not None and o.exposure_time > 0:
+                # image-plane blur length in pixels (approximate: at the tag's depth)
+                depth = cam_pos[2] - self.robots[i].mount.height
+                blur_px = (math.hypot(vel[0], vel[1]) + abs(vel[2]) * 0.2) * o.exposure_time * self.camera.fx / depth
+                n_sub = int(min(8, max(1, math.ceil(blur_px * 2))))
+            if n_sub == 1:
+                self._draw_robot(canvas, self.robots[i], pose)
+                continue
+            acc = np.zeros_like(canvas)
+            for s in np.linspace(-0.5, 0.5, n_sub):
+                layer = canvas.copy()
+                self._draw_robot(layer, self.robots[i], pose + vel * s * o.exposure_time)
+                acc += layer
+            canvas = acc / n_sub
+        img = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
+        if o.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma)
+        img *= self.vignette
+        gain = 1.0
+        if rng is not None:
+            gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
+        dn = img * (255.0 * gain)
+        if rng is not None and (o.read_noise > 0 or o.shot_noise > 0):
+            sigma = np.sqrt(o.read_noise**2 + o.shot_noise * np.maximum(dn, 0.0))
+            dn += sigma * rng.standard_normal(dn.shape, dtype=np.float32)
+        return np.clip(dn + 0.5, 0, 255).astype(np.uint8)
+
+    def project_points(self, world_points: np.ndarray) -> np.ndarray:
+        """Distorted pixel coordinates of world points ``(..., 3)`` in the output image."""
+        P = np.asarray(world_points, dtype=float) @ self.camera_from_world[:3, :3].T + self.camera_from_world[:3, 3]
+        return self.camera.project(P)
+
+
+class RenderedCamera:
+    """Camera-in-the-loop measurement with the :class:`snpd.sim.camera_model.ModelCamera` interface.
+
+    ``frame(true_poses)`` renders the frame exposed now, detects and localizes it, and returns the
+    measurement of the frame exposed ``latency_frames`` earlier as ``(poses (n, 3), valid)``; valid is
+    False for frames not yet delivered, dropped frames, and frames where any robot was not found.
+    """
+
+    def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector,
+                 rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
+                 drop_probability: float = 0.0) -> None:
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
+            raise ParameterError("camera.rate", rate, "must be a finite number > 0 (Hz)")
+        if isinstance(latency_frames, bool) or not isinstance(latency_frames, int) or latency_frames < 0:
+            raise ParameterError("camera.latency_frames", latency_frames, "must be an integer >= 0")
+        if not (isinstance(drop_probability, (int, float)) and 0 <= drop_probability < 1):
+            raise ParameterError("camera.drop_probability", drop_probability, "must be in [0, 1)")
+        self.renderer, self.localizer, self.detector = renderer, localizer, detector
+        self.rng, self.rate, self.latency_frames, self.drop_probability = rng, float(rate), latency_frames, float(drop_probability)
+        self.camera_info = renderer.camera.camera_info()
+        self.reset()
+
+    def reset(self) -> None:
+        self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._prev: np.ndarray | None = None
+        self._k = 0
+        self.localizer.reset()
+        self.last_image: np.ndarray | None = None
+        self.last_result = None
+        self.stats = {"frames": 0, "dropped": 0, "incomplete": 0}
+
+    def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
+        true_poses = np.asarray(true_poses, dtype=float)
+        n = len(self.renderer.robots)
+        if true_poses.shape != (n, 3):
+            raise ParameterError("true_poses", true_poses.shape, f"must have shape ({n}, 3)")
+        vel = None
+        if self._prev is not None:
+            d = true_poses - self._prev
+            d[:, 2] = wrap_angle(d[:, 2])
+            vel = d * self.rate
+        self._prev = true_poses.copy()
+        t = self._k / self.rate
+        self._k += 1
+        self.stats["frames"] += 1
+        meas = np.full((n, 3), np.nan)
+        ok = False
+        if self.rng.random() < self.drop_probability:
+            self.stats["dropped"] += 1
+        else:
+            img = self.renderer.render(true_poses, vel, self.rng)
+            self.last_image = img
+            res = self.localizer.locate(self.detector.detect(img), t=t)
+            self.last_result = res
+            meas, ok = res.poses, res.all_found
+            if not ok:
+                self.stats["incomplete"] += 1
+        self._queue.append((meas, np.bool_(ok)))
+        if len(self._queue) <= self.latency_frames:
+            return np.full((n, 3), np.nan), np.bool_(False)
+        return self._queue.popleft()
+
+
+def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
+                         drop_probability: float = 0.0, *, render: RenderOptions | None = None,
+                         world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
+                         detector: dict[str, Any] | None = None, checks: Checks | None = None,
+                         center: Sequence[float] | None = None) -> RenderedCamera:
+    """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
+
+    ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
+    frames of the floor reference tag, as ``snpd calibrate`` does on a real camera), ``"true"`` (the
+    renderer's exact pose), or a 4x4 matrix. ``center`` moves the camera over another floor point.
+    ``detector`` holds :class:`TagDetector` keyword arguments. Unknown keywords raise ``TypeError``.
+    """
+    opts = render or RenderOptions()
+    if center is not None:
+        ref = opts.reference_tag
+        if ref is not None and render is None:
+            ref = (ref[0], ref[1], (ref[2][0] + center[0], ref[2][1] + center[1], ref[2][2]))
+        opts = replace(opts, center=(float(center[0]), float(center[1])), reference_tag=ref)
+    renderer = OverheadRenderer(n_robots, opts, rng)
+    det = TagDetector(**(detector or {}))
+    if isinstance(world_from_camera, str):
+        if world_from_camera == "true":
+            wTc = renderer.world_from_camera
+        elif world_from_camera == "calibrate":
+            if opts.reference_tag is None:
+                raise ParameterError("world_from_camera", world_from_camera, "needs a reference tag in the render options")
+            rid, rsize, rpose = opts.reference_tag
+            frames = [det.detect(renderer.render(None, None, rng)) for _ in range(calibration_frames)]
+            wTc = calibrate_world_from_camera(frames, renderer.camera, rid, rsize, rpose).world_from_camera
+        else:
+            raise ParameterError("world_from_camera", world_from_camera, "must be 'calibrate', 'true' or a 4x4 matrix")
+    else:
+        wTc = world_from_camera
+    loc = Localizer(renderer.camera, wTc, renderer.robots, checks)
+    return RenderedCamera(renderer, loc, det, rng, rate, latency_frames, drop_probability)
+
+
+def render_frame(poses: Any, options: RenderOptions | None = None, rng: np.random.Generator | None = None,
+                 velocities: Any = None) -> tuple[np.ndarray, dict[str, Any]]:
+    """Render one frame for robot poses ``(n, 3)``; returns ``(image uint8 (H, W), camera_info)``.
+
+    For repeated frames build an :class:`OverheadRenderer` once (the floor is drawn at construction).
+    """
+    poses = np.atleast_2d(np.asarray(poses, dtype=float))
+    r = OverheadRenderer(poses.shape[0], options, np.random.default_rng(0))
+    return r.render(poses, velocities, rng), r.camera.camera_info()
