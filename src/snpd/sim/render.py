@@ -16,8 +16,11 @@ Defaults and their sources:
   is about 1.9 m x 1.4 m.
 * robot box 0.281 x 0.306 x 0.141 m: TurtleBot3 Waffle Pi dimensions (ROBOTIS spec, L x W x H);
   the tag lies on top (``TagMount`` default height 0.141 m), tag size 0.10 m (the issue's).
-* reference tag: id 20 (not a robot id), 0.16 m, lying on the floor at ``center + (-0.75, -0.5)``
-  with yaw 0 (chosen: inside the field of view, out of the default paths' way).
+* reference tag: id 20 (not a robot id), 0.30 m (an A3 print), lying on the floor at
+  ``center + (-0.7, -0.45)`` with yaw 0 (chosen: inside the field of view, out of the default paths'
+  way). Its size matters: a single tag's tilt is nearly unobservable from 2 m, and calibration
+  errors shrink with the square of its size (docs/vision.md: 0.16 m gave 14 mm / 0.37 deg of camera
+  pose error, 0.30 m gives about 2.5 mm / 0.07 deg).
 * ``blur_sigma`` 0.6 px, ``read_noise`` 1.5 DN, ``shot_noise`` 0.05 DN/DN, ``exposure_jitter`` 0.05,
   ``exposure_time`` 10 ms, ``vignetting`` 0.15: chosen, the order of magnitude of an indoor USB
   camera (a slightly soft lens, a few DN of noise, auto-exposure wobbling by a few per cent,
@@ -69,7 +72,7 @@ class RenderOptions:
     camera_tilt: float = math.radians(5.0)
     robots: tuple[RobotTag, ...] | None = None   # None -> robot i carries tag i, default mount
     robot_size: tuple[float, float, float] = ROBOT_SIZE
-    reference_tag: tuple[int, float, tuple[float, float, float]] | None = (20, 0.16, (-0.75, -0.5, 0.0))
+    reference_tag: tuple[int, float, tuple[float, float, float]] | None = (20, 0.30, (-0.7, -0.45, 0.0))
     blur_sigma: float = 0.6
     read_noise: float = 1.5
     shot_noise: float = 0.05
