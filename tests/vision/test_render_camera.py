@@ -1,0 +1,115 @@
+"""The camera-in-the-loop twin: ModelCamera's interface, latency, drops, motion blur, speed, the loop."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from snpd.errors import ParameterError
+from snpd.sim.render import make_rendered_camera, render_frame
+from snpd.vision import wrap_angle
+
+
+@pytest.fixture(scope="module")
+def cam2():
+    return make_rendered_camera(2, np.random.default_rng(3), world_from_camera="true")
+
+
+def test_interface_and_latency(cam2):
+    cam2.reset()
+    poses = [np.array([[0.0, 0.0, 0.0], [-0.6, 0.0, 0.0]]) + [[0.005 * k, 0, 0]] * 2 for k in range(6)]
+    out = [cam2.frame(p) for p in poses]
+    for k, (meas, valid) in enumerate(out):
+        assert meas.shape == (2, 3) and isinstance(valid, np.bool_)
+        if k < 2:  # latency_frames = 2: nothing delivered yet
+            assert not valid and np.all(np.isnan(meas))
+        else:
+            assert valid
+            assert np.abs(meas[:, :2] - poses[k - 2][:, :2]).max() < 3e-3  # the frame exposed 2 frames earlier
+
+
+def test_missing_robot_makes_frame_invalid(cam2):
+    cam2.reset()
+    cam2.latency_frames = 0
+    try:
+        meas, valid = cam2.frame(np.array([[0.0, 0.0, 0.0], [5.0, 5.0, 0.0]]))  # follower out of view
+        assert not valid and np.all(np.isfinite(meas[0])) and np.all(np.isnan(meas[1]))
+    finally:
+        cam2.latency_frames = 2
+
+
+def test_drops():
+    cam = make_rendered_camera(1, np.random.default_rng(0), latency_frames=0, drop_probability=0.3, world_from_camera="true")
+    valid = [bool(cam.frame(np.array([[0.0, 0.0, 0.1]]))[1]) for _ in range(60)]
+    assert 8 <= valid.count(False) <= 30 and cam.stats["dropped"] == valid.count(False)
+
+
+def test_calibrated_camera_is_accurate():
+    cam = make_rendered_camera(2, np.random.default_rng(4), latency_frames=0)  # calibrates from the reference tag
+    truth = np.array([[0.3, 0.1, 1.0], [-0.3, -0.1, -2.0]])
+    meas, valid = cam.frame(truth)
+    assert valid
+    assert np.hypot(*(meas[:, :2] - truth[:, :2]).T).max() < 4e-3
+    assert np.abs(wrap_angle(meas[:, 2] - truth[:, 2])).max() < math.radians(0.5)
+
+
+def test_motion_blur_changes_the_image_but_not_the_pose():
+    cam = make_rendered_camera(1, np.random.default_rng(5), latency_frames=0, world_from_camera="true")
+    r = cam.renderer
+    pose = np.array([[0.1, 0.0, 0.5]])
+    fast = np.array([[0.26 * math.cos(0.5), 0.26 * math.sin(0.5), 1.8]])
+    still = r.render(pose, None, None).astype(float)
+    moving = r.render(pose, fast * 3.0, None).astype(float)  # exaggerated blur
+    assert np.abs(moving - still).max() > 20
+    for k in range(5):  # Waffle Pi top speed while turning: still detected and accurate
+        p = pose + fast * k / 30.0
+        meas, valid = cam.frame(p)
+        assert valid
+        assert np.hypot(*(meas[0, :2] - p[0, :2])) < 3e-3
+
+
+def test_render_frame_and_camera_info():
+    img, info = render_frame(np.array([[0.0, 0.0, 0.0]]))
+    assert img.shape == (480, 640) and img.dtype == np.uint8
+    assert info["k"][0] == 623.71 and info["width"] == 640 and len(info["d"]) == 5
+
+
+def test_bad_arguments():
+    rng = np.random.default_rng(0)
+    with pytest.raises(ParameterError, match="camera.rate"):
+        make_rendered_camera(1, rng, rate=0.0)
+    with pytest.raises(ParameterError, match="drop_probability"):
+        make_rendered_camera(1, rng, drop_probability=1.0)
+    with pytest.raises(TypeError):
+        make_rendered_camera(1, rng, colour=True)
+    cam = make_rendered_camera(2, rng, world_from_camera="true")
+    with pytest.raises(ParameterError, match="true_poses"):
+        cam.frame(np.zeros((3, 3)))
+
+
+def test_fast_enough(cam2):
+    cam2.reset()
+    rng = np.random.default_rng(1)
+    base = np.array([[0.0, 0.0, 0.0], [-0.6, 0.0, 0.0]])
+    cam2.frame(base)
+    t0 = time.perf_counter()
+    for k in range(30):
+        cam2.frame(base + [[0.005 * k, 0.0, 0.01 * k]] * 2)
+    per_frame = (time.perf_counter() - t0) / 30
+    assert per_frame < 0.045, per_frame  # measured about 15-20 ms on the 2-core dev machine
+
+
+def test_closed_loop_runs_with_rendered_camera():
+    from snpd.formation import FormationController
+    from snpd.sim.loop import run_formation
+    from snpd.sim.paths import Circle
+
+    cam = make_rendered_camera(2, np.random.default_rng(2), world_from_camera="true", center=(0.0, 0.3))
+    out = run_formation(Circle(), [-0.6, 0.05, 0.0], FormationController(), cam, duration=4.0, rate=30.0)
+    assert out["valid"][2:].mean() > 0.95
+    ok = out["valid"]
+    err = np.hypot(*(out["leader_meas"][ok, :2] - out["leader_pose"][np.flatnonzero(ok) - 2, :2]).T)
+    assert err.max() < 5e-3  # measurements are the poses of 2 frames earlier
