@@ -349,12 +349,14 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
                          drop_probability: float = 0.0, *, render: RenderOptions | None = None,
                          world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
                          detector: dict[str, Any] | None = None, checks: Checks | None = None,
-                         center: Sequence[float] | None = None) -> RenderedCamera:
+                         center: Sequence[float] | None = None, camera_height: float | None = None) -> RenderedCamera:
     """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
 
     ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
     frames of the floor reference tag, as ``snpd calibrate`` does on a real camera), ``"true"`` (the
-    renderer's exact pose), or a 4x4 matrix. ``center`` moves the camera over another floor point.
+    renderer's exact pose), or a 4x4 matrix. ``center`` moves the camera over another floor point
+    (and the default reference tag with it); ``camera_height`` overrides the 2.0 m default (the
+    paper's circle with a follower 0.6 m behind needs about 3 m to stay in view).
     ``detector`` holds :class:`TagDetector` keyword arguments. Unknown keywords raise ``TypeError``.
     """
     opts = render or RenderOptions()
@@ -363,6 +365,8 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
         if ref is not None and render is None:
             ref = (ref[0], ref[1], (ref[2][0] + center[0], ref[2][1] + center[1], ref[2][2]))
         opts = replace(opts, center=(float(center[0]), float(center[1])), reference_tag=ref)
+    if camera_height is not None:
+        opts = replace(opts, camera_height=camera_height)
     renderer = OverheadRenderer(n_robots, opts, rng)
     det = TagDetector(**(detector or {}))
     if isinstance(world_from_camera, str):
