@@ -33,7 +33,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="snpd", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="snpd", description="Adaptive leader-follower formation control with a regularized-EKF SNPD."
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     rep = sub.add_parser(
         "reproduce", help="run the paper's experiment (Figs 5-7), regularized vs unregularized",
@@ -46,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--config", help="YAML file overriding any parameter (see README)")
     rep.add_argument("--camera", choices=["model", "render"], help="camera: fast noise model (default) or rendered frames + AprilTag detection")
     rep.set_defaults(func=_cmd_reproduce)
+    from snpd import cli_vision
+
+    cli_vision.register(sub)
     return parser
 
 

@@ -46,6 +46,14 @@ class Metrics:
     last_window: float = 10.0
 
 
+# Options of the rendered camera (snpd.sim.render.make_rendered_camera). The camera hangs 3.0 m
+# above the middle of the default circle (chosen: a typical lab ceiling, and at 2 m both robots
+# are in view in only about half of the frames); quad_decimate 1.5 because at 3 m the 0.10 m tags
+# span about 22 px and decimation 2 misses them in about 11 % of frames (measured).
+RENDER_DEFAULTS: dict[str, Any] = {"center": [0.0, 0.55], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}}
+RENDER_KEYS = frozenset({"center", "camera_height", "detector", "checks", "world_from_camera", "calibration_frames"})
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One closed-loop run.
@@ -67,6 +75,7 @@ class Scenario:
     path: dict[str, Any] = field(default_factory=lambda: {"kind": "circle", "radius": 0.6, "speed": 0.1})
     follower_initial: tuple[float, float, float] = (-0.9, 0.2, 0.0)
     metrics: Metrics = field(default_factory=Metrics)
+    render: dict[str, Any] = field(default_factory=lambda: dict(RENDER_DEFAULTS))
 
     def __post_init__(self) -> None:
         if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
@@ -79,6 +88,9 @@ class Scenario:
         if fi.shape[-1:] != (3,) or not np.all(np.isfinite(fi)):
             raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
         make_path(self.path)  # validates the path specification
+        for key in self.render:
+            if key not in RENDER_KEYS:
+                raise ParameterError(f"render.{key}", self.render[key], f"unknown key; known keys: {', '.join(sorted(RENDER_KEYS))}")
 
 
 def with_lambda(s: Scenario, lam: float) -> Scenario:
@@ -90,12 +102,20 @@ def with_lambda(s: Scenario, lam: float) -> Scenario:
 def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
     if s.camera_kind == "model":
         return ModelCamera(s.camera, rng)
-    from snpd.sim.render import make_rendered_camera  # optional: needs the vision dependencies
-
-    return make_rendered_camera(
-        n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames,
-        drop_probability=s.camera.drop_probability,
-    )
+    try:
+        from snpd.sim.render import make_rendered_camera
+    except ImportError as exc:  # the optional vision dependencies
+        raise ParameterError("camera_kind", "render", f"needs the vision extra (pip install 'snpd[vision]'): {exc}") from exc
+    opts = dict(s.render)
+    if "center" in opts:
+        opts["center"] = tuple(opts["center"])
+    try:
+        return make_rendered_camera(
+            n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames,
+            drop_probability=s.camera.drop_probability, **opts,
+        )
+    except TypeError as exc:
+        raise ParameterError("render", s.render, str(exc)) from exc
 
 
 def run_scenario(s: Scenario, base_dir: str | Path | None = None) -> dict[str, np.ndarray]:
