@@ -50,8 +50,12 @@ class Metrics:
 # above the middle of the default circle (chosen: a typical lab ceiling, and at 2 m both robots
 # are in view in only about half of the frames); quad_decimate 1.5 because at 3 m the 0.10 m tags
 # span about 22 px and decimation 2 misses them in about 11 % of frames (measured).
-RENDER_DEFAULTS: dict[str, Any] = {"center": [0.0, 0.55], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}}
-RENDER_KEYS = frozenset({"center", "camera_height", "detector", "checks", "world_from_camera", "calibration_frames"})
+# frame_loss: frames lost in transport (chosen, 1 %); missed detections come from the pipeline itself,
+# so camera.drop_probability (the fast model's total) does not apply to the rendered camera.
+RENDER_DEFAULTS: dict[str, Any] = {
+    "center": [0.0, 0.55], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}, "frame_loss": 0.01,
+}
+RENDER_KEYS = frozenset({"center", "camera_height", "detector", "checks", "world_from_camera", "calibration_frames", "frame_loss"})
 
 
 @dataclass(frozen=True)
@@ -109,10 +113,10 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
     opts = dict(s.render)
     if "center" in opts:
         opts["center"] = tuple(opts["center"])
+    loss = opts.pop("frame_loss", RENDER_DEFAULTS["frame_loss"])
     try:
         return make_rendered_camera(
-            n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames,
-            drop_probability=s.camera.drop_probability, **opts,
+            n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames, drop_probability=loss, **opts,
         )
     except TypeError as exc:
         raise ParameterError("render", s.render, str(exc)) from exc

@@ -1,6 +1,6 @@
 """Measurement model of the overhead camera: pose noise, whole-frame latency, frame drops.
 
-Defaults and their sources (all "chosen"; the paper gives none of them):
+Defaults and their sources (the paper gives none of them):
 
 * ``rate`` 30 Hz: a common USB camera rate at 640x480, and the control rate (the controller runs
   on every camera frame).
@@ -9,12 +9,13 @@ Defaults and their sources (all "chosen"; the paper gives none of them):
   (exposure, readout, transfer, decoding), about 2 frames; detection (about 7 ms), the Wi-Fi hop
   to the robot (5-20 ms) and the OpenCR firmware's 30 Hz motor update (17 ms on average) add about
   one frame more.
-* ``noise_xy`` 1 mm and ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation:
-  chosen from the geometry of the paper's camera. At f = 623.7 px a 0.10 m tag seen from about
-  2.5 m spans about 25 px; AprilTag corner noise of about 0.1 px on a real sensor gives about
-  0.4 mm in position and, over the 25 px edge, about 0.004 rad in yaw. The rendered-camera pipeline
-  of ``snpd.vision`` measures its own figures.
-* ``drop_probability`` 0.01: chosen; an occasional missed detection or lost frame.
+* ``noise_xy`` 0.7 mm, ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation, and
+  ``drop_probability`` 0.08: measured on the rendered camera in the loop at the reproduction's
+  placement (3.0 m above the circle, tags of 0.10 m, robots driving; ``scripts/measure_twin_noise.py``,
+  50 s, 1377 frames per robot): per-axis RMS position error 0.48-0.90 mm (std 0.33-0.56 mm plus a
+  motion-blur bias of up to 0.8 mm along the motion), yaw std 0.15-0.18 deg, and 8 % of frames
+  without a complete, accepted detection of both robots (22 px tags at 3 m). A real camera adds
+  what the renderer does not model (rolling shutter, lighting); the numbers are a lower bound.
 """
 
 from __future__ import annotations
@@ -33,9 +34,9 @@ __all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera"]
 class CameraModelParams:
     rate: float = 30.0
     latency_frames: int = 3
-    noise_xy: float | tuple[float, ...] = 0.001
+    noise_xy: float | tuple[float, ...] = 0.0007
     noise_theta: float | tuple[float, ...] = 0.003
-    drop_probability: float = 0.01
+    drop_probability: float = 0.08
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rate, (int, float)) and np.isfinite(self.rate) and self.rate > 0):
