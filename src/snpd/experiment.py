@@ -28,6 +28,8 @@ __all__ = [
     "Metrics",
     "run_scenario",
     "summarize",
+    "follower_metrics",
+    "run_summary",
     "failure_time",
     "write_run",
     "timeseries_columns",
@@ -154,53 +156,61 @@ def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metri
     return float(t[k[np.argmax(bad)]])
 
 
+def follower_metrics(
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
+) -> dict[str, Any]:
+    """Metrics of one follower from its error norm and saturation flags over time.
+
+    ``weights_final`` / ``weights_max`` are ``(2, 2)``: rows the x and y neurons, columns (w1, w2).
+    """
+    ok = np.isfinite(err)
+    last = t >= t[-1] - m.last_window + 0.5 / rate
+
+    def rms(mask):
+        sel = mask & ok
+        return float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
+
+    wf, wm = np.asarray(weights_final, dtype=float), np.asarray(weights_max, dtype=float)
+    return {
+        "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
+        "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
+        "rms_error_m": {"all": rms(np.ones_like(ok)), "last_10s": rms(last)},
+        "max_error_m_last_10s": float(np.max(err[last & ok])) if (last & ok).any() else None,
+        "final_error_m": float(err[ok][-1]) if ok.any() else None,
+        "saturation_fraction": {"all": float(sat.mean()), "last_10s": float(sat[last].mean())},
+        "failure_time_s": failure_time(t, np.where(ok, err, 0.0), sat, m, rate),
+    }
+
+
+def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool) -> dict[str, Any]:
+    """The summary of a run: the first follower's metrics at top level, all of them in ``followers``."""
+    out: dict[str, Any] = dict(followers[0])
+    out.update(
+        error_source="ground_truth" if truth else "measured",
+        duration_s=float(t[-1] + 1.0 / s.camera.rate),
+        frames_valid_fraction=float(np.mean(valid)),
+        lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},
+        followers=followers,
+    )
+    return out
+
+
 def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
     """Metrics of one run (one entry per follower in ``followers``; the first follower's are also at top level).
 
     Errors are the true formation errors (from the simulator's ground truth) when available, else
     the measured ones (a recording of a real run); ``error_source`` says which.
     """
-    m = s.metrics
     t = series["t"]
-    rate = s.camera.rate
-    truth = "e_x_true" in series and np.all(np.isfinite(series["e_x_true"]))
+    truth = "e_x_true" in series and bool(np.all(np.isfinite(series["e_x_true"])))
     ex = series["e_x_true"] if truth else series["e_x"]
     ey = series["e_y_true"] if truth else series["e_y"]
-    last = t >= t[-1] - m.last_window + 0.5 / rate
     followers = []
     for j in range(ex.shape[1]):
-        err = np.hypot(ex[:, j], ey[:, j])
-        ok = np.isfinite(err)
-        sat = series["saturated"][:, j]
-
-        def rms(mask):
-            sel = mask & ok
-            return float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
-
-        followers.append({
-            "final_weights": {
-                "x": [float(v) for v in series["weights_x"][-1, j]],
-                "y": [float(v) for v in series["weights_y"][-1, j]],
-            },
-            "max_weights": {
-                "x": [float(v) for v in series["weights_x"][:, j].max(axis=0)],
-                "y": [float(v) for v in series["weights_y"][:, j].max(axis=0)],
-            },
-            "rms_error_m": {"all": rms(np.ones_like(ok)), "last_10s": rms(last)},
-            "max_error_m_last_10s": float(np.max(err[last & ok])) if (last & ok).any() else None,
-            "final_error_m": float(err[ok][-1]) if ok.any() else None,
-            "saturation_fraction": {"all": float(sat.mean()), "last_10s": float(sat[last].mean())},
-            "failure_time_s": failure_time(t, np.where(ok, err, 0.0), sat, m, rate),
-        })
-    out: dict[str, Any] = dict(followers[0])
-    out.update(
-        error_source="ground_truth" if truth else "measured",
-        duration_s=float(t[-1] + 1.0 / rate),
-        frames_valid_fraction=float(np.mean(series["valid"])),
-        lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},
-        followers=followers,
-    )
-    return out
+        w = np.stack([series["weights_x"][:, j], series["weights_y"][:, j]], axis=1)  # (T, 2, 2)
+        followers.append(follower_metrics(
+            t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate))
+    return run_summary(followers, s, t, series["valid"], truth)
 
 
 def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:

@@ -119,8 +119,8 @@ class ModelCamera:
 
     def __init__(self, params: CameraModelParams, rng: np.random.Generator) -> None:
         self.params = params
-        self._batch = BatchModelCamera([params], [rng])
+        self.batch = BatchModelCamera([params], [rng])
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
-        meas, valid = self._batch.frame(np.asarray(true_poses, dtype=float)[None])
+        meas, valid = self.batch.frame(np.asarray(true_poses, dtype=float)[None])
         return meas[0], valid[0]

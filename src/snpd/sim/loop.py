@@ -9,6 +9,10 @@ One control step per camera frame, at ``t_k = k / rate``:
    and the leader's commanded velocity; otherwise every robot keeps its last command, as a real
    TurtleBot3 does;
 4. all robots move for one frame period with their commands held.
+
+:func:`simulate` runs ``B`` independent runs in lockstep on arrays (batch axis first); each run has
+its own controller parameters, camera parameters and random streams, held by the controller and
+camera objects passed in. :func:`run_formation` is the single run: a batch of one.
 """
 
 from __future__ import annotations
@@ -18,22 +22,159 @@ from typing import Any, Protocol
 import numpy as np
 
 from snpd.formation import FormationController, offset_point, relative_pose
+from snpd.sim.camera_model import ModelCamera
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 
-__all__ = ["Camera", "run_formation", "SERIES_FIELDS"]
+__all__ = ["Camera", "BatchCamera", "simulate", "run_formation", "SERIES_FIELDS", "METRIC_FIELDS"]
 
 
 class Camera(Protocol):
+    """One run: ``frame(true (n_robots, 3)) -> (measured (n_robots, 3), valid bool)``."""
+
     def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-# name -> trailing shape per follower (leader fields have no follower axis)
+class BatchCamera(Protocol):
+    """``B`` runs: ``frame(true (B, n_robots, 3)) -> (measured (B, n_robots, 3), valid (B,))``."""
+
+    def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class _OneRunAsBatch:
+    """Lets a single-run camera (e.g. the rendered one) serve a batch of one."""
+
+    def __init__(self, camera: Camera) -> None:
+        self.camera = camera
+
+    def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        meas, valid = self.camera.frame(true_poses[0])
+        return np.asarray(meas, dtype=float)[None], np.asarray(valid, dtype=bool).reshape(1)
+
+
 SERIES_FIELDS = (
     "t", "valid", "leader_pose", "follower_pose", "leader_meas", "follower_meas", "leader_cmd",
     "e_x", "e_y", "e_x_true", "e_y_true", "weights_x", "weights_y", "P_x", "P_y",
     "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated",
 )
+# what record="metrics" keeps: enough for every metric of summary.json, at a fraction of the memory
+METRIC_FIELDS = ("t", "valid", "error_norm", "saturated", "weights_final", "weights_max")
+
+
+def _allocate(record: str, n: int, B: int, F: int) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {
+        "t": np.arange(n) / 1.0,
+        "valid": np.zeros((n, B), dtype=bool),
+        "saturated": np.zeros((n, B, F), dtype=bool),
+    }
+    if record == "metrics":
+        out["error_norm"] = np.empty((n, B, F))
+        return out
+    out["leader_pose"] = np.empty((n, B, 3))
+    out["leader_meas"] = np.full((n, B, 3), np.nan)
+    out["leader_cmd"] = np.empty((n, 2))
+    for name in ("follower_pose", "follower_meas"):
+        out[name] = np.full((n, B, F, 3), np.nan)
+    for name in ("weights_x", "weights_y"):
+        out[name] = np.empty((n, B, F, 2))
+    for name in ("P_x", "P_y"):
+        out[name] = np.empty((n, B, F, 2, 2))
+    for name in ("e_x", "e_y", "e_x_true", "e_y_true", "u_x", "u_y", "v_raw", "w_raw", "v", "w"):
+        out[name] = np.full((n, B, F), np.nan)
+    return out
+
+
+def simulate(
+    path: LeaderPath,
+    follower_initial: Any,
+    controller: FormationController,
+    camera: BatchCamera,
+    duration: float,
+    rate: float,
+    robot: TurtleBot3Params | None = None,
+    wheel_time_constant: Any = None,
+    leader_initial: Any = None,
+    record: str = "full",
+) -> dict[str, np.ndarray]:
+    """Simulate ``B`` runs in lockstep for ``duration`` seconds.
+
+    ``follower_initial`` is ``(B, n_followers, 3)`` world poses; ``controller`` has batch shape
+    ``(B, n_followers)`` (its neurons may hold per-run parameter arrays of shape ``(B, 1)``);
+    ``camera`` is a :class:`BatchCamera`; ``wheel_time_constant`` optionally gives each run its own
+    wheel lag, shape ``(B,)``. Every series has time as its first axis and then the batch axis.
+    ``record="metrics"`` keeps only :data:`METRIC_FIELDS`.
+    """
+    if record not in ("full", "metrics"):
+        raise ValueError(f"record={record!r}: must be 'full' or 'metrics'")
+    robot = robot or TurtleBot3Params()
+    dt = 1.0 / rate
+    n_steps = int(round(duration * rate))
+    fol0 = np.asarray(follower_initial, dtype=float)
+    B, F = fol0.shape[:2]
+    lead0 = np.broadcast_to(np.asarray(path.initial_pose if leader_initial is None else leader_initial, dtype=float), (B, 3))
+    tau = None if wheel_time_constant is None else np.asarray(wheel_time_constant, dtype=float)
+    leader = TurtleBot3(lead0.copy(), robot, tau)
+    followers = TurtleBot3(fol0.copy(), robot, None if tau is None else tau[:, None])
+    d = controller.params.d
+    ref = controller.reference
+    out = _allocate(record, n_steps, B, F)
+    out["t"] = np.arange(n_steps) * dt
+    full = record == "full"
+    if not full:
+        w_max = np.zeros((2, B, F, 2))
+
+    v_hold = np.zeros((B, F))
+    w_hold = np.zeros((B, F))
+    sat_hold = np.zeros((B, F), dtype=bool)
+    started = np.zeros((B, 1), dtype=bool)
+    last = None
+    for k in range(n_steps):
+        t = k * dt
+        true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
+        meas, valid = camera.frame(true)
+        v_lead, w_lead = path.command(t)
+        leader.command(v_lead, w_lead)
+        lead_cmd = np.array([float(v_lead), float(w_lead)])
+        active = valid[:, None]
+        if valid.any():
+            last = controller.step(meas[:, :1], meas[:, 1:], lead_cmd, t, active=None if valid.all() else active)
+            v_hold = np.where(active, last.v, v_hold)
+            w_hold = np.where(active, last.w, w_hold)
+            sat_hold = np.where(active, last.saturated, sat_hold)
+            started |= active
+            followers.command(v_hold, w_hold)
+        out["valid"][k] = valid
+        out["saturated"][k] = sat_hold
+        xh_t, yh_t = offset_point(relative_pose(leader.state.pose[:, None, :], followers.state.pose), d)
+        if full:
+            out["leader_pose"][k] = leader.state.pose
+            out["follower_pose"][k] = followers.state.pose
+            out["leader_cmd"][k] = lead_cmd
+            out["leader_meas"][k] = np.where(valid[:, None], meas[:, 0], np.nan)
+            out["follower_meas"][k] = np.where(valid[:, None, None], meas[:, 1:], np.nan)
+            out["e_x_true"][k] = ref[0] - xh_t
+            out["e_y_true"][k] = ref[1] - yh_t
+            out["v"][k], out["w"][k] = v_hold, w_hold
+            if last is not None:
+                # a run that has not had a frame yet, or missed this one, shows what it holds
+                hold = active & started
+                for name in ("e_x", "e_y", "u_x", "u_y", "v_raw", "w_raw"):
+                    out[name][k] = np.where(hold, getattr(last, name), out[name][k - 1] if k else np.nan)
+            out["weights_x"][k] = np.broadcast_to(controller.neuron_x.w, (B, F, 2))
+            out["weights_y"][k] = np.broadcast_to(controller.neuron_y.w, (B, F, 2))
+            out["P_x"][k] = np.broadcast_to(controller.neuron_x.P, (B, F, 2, 2))
+            out["P_y"][k] = np.broadcast_to(controller.neuron_y.P, (B, F, 2, 2))
+        else:
+            out["error_norm"][k] = np.hypot(ref[0] - xh_t, ref[1] - yh_t)
+            np.maximum(w_max[0], controller.neuron_x.w, out=w_max[0])
+            np.maximum(w_max[1], controller.neuron_y.w, out=w_max[1])
+        leader.advance(dt)
+        followers.advance(dt)
+    if not full:
+        out["weights_final"] = np.stack(np.broadcast_arrays(
+            np.broadcast_to(controller.neuron_x.w, (B, F, 2)), np.broadcast_to(controller.neuron_y.w, (B, F, 2))))
+        out["weights_max"] = w_max
+    return out
 
 
 def run_formation(
@@ -46,72 +187,13 @@ def run_formation(
     robot: TurtleBot3Params | None = None,
     leader_initial: Any = None,
 ) -> dict[str, np.ndarray]:
-    """Simulate the formation for ``duration`` seconds; return the time series.
+    """One run, as a batch of one (the same code path as :func:`simulate`).
 
-    ``follower_initial`` is ``(3,)`` or ``(n_followers, 3)`` world poses. Every series has time as its
-    first axis; follower quantities then have a follower axis.
+    ``follower_initial`` is ``(3,)`` or ``(n_followers, 3)`` world poses; ``camera`` is a single-run
+    :class:`Camera`. Every series has time as its first axis; follower quantities then have a
+    follower axis.
     """
-    robot = robot or TurtleBot3Params()
-    dt = 1.0 / rate
-    n_steps = int(round(duration * rate))
-    fol0 = np.atleast_2d(np.asarray(follower_initial, dtype=float))
-    n_f = fol0.shape[0]
-    leader = TurtleBot3(path.initial_pose if leader_initial is None else leader_initial, robot)
-    followers = TurtleBot3(fol0, robot)
-    d = controller.params.d
-    ref = controller.reference
-
-    out: dict[str, np.ndarray] = {
-        "t": np.arange(n_steps) * dt,
-        "valid": np.zeros(n_steps, dtype=bool),
-        "leader_pose": np.empty((n_steps, 3)),
-        "leader_meas": np.full((n_steps, 3), np.nan),
-        "leader_cmd": np.empty((n_steps, 2)),
-        "saturated": np.zeros((n_steps, n_f), dtype=bool),
-    }
-    for name in ("follower_pose", "follower_meas"):
-        out[name] = np.full((n_steps, n_f, 3), np.nan)
-    for name in ("weights_x", "weights_y"):
-        out[name] = np.empty((n_steps, n_f, 2))
-    for name in ("P_x", "P_y"):
-        out[name] = np.empty((n_steps, n_f, 2, 2))
-    for name in ("e_x", "e_y", "e_x_true", "e_y_true", "u_x", "u_y", "v_raw", "w_raw", "v", "w"):
-        out[name] = np.full((n_steps, n_f), np.nan)
-
-    last = None
-    for k in range(n_steps):
-        t = k * dt
-        true = np.concatenate([leader.state.pose[None, :], followers.state.pose], axis=0)
-        meas, valid = camera.frame(true)
-        v_lead, w_lead = path.command(t)
-        leader.command(v_lead, w_lead)
-        lead_cmd = np.array([float(v_lead), float(w_lead)])
-        if bool(valid):
-            last = controller.step(meas[0], meas[1:], lead_cmd, t)
-            followers.command(last.v, last.w)
-            out["leader_meas"][k] = meas[0]
-            out["follower_meas"][k] = meas[1:]
-        out["valid"][k] = bool(valid)
-        out["t"][k] = t
-        out["leader_pose"][k] = leader.state.pose
-        out["follower_pose"][k] = followers.state.pose
-        out["leader_cmd"][k] = lead_cmd
-        xh_t, yh_t = offset_point(relative_pose(leader.state.pose, followers.state.pose), d)
-        out["e_x_true"][k] = ref[0] - xh_t
-        out["e_y_true"][k] = ref[1] - yh_t
-        if last is not None:
-            for name in ("e_x", "e_y", "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated"):
-                out[name][k] = getattr(last, name)
-            out["weights_x"][k] = controller.neuron_x.w
-            out["weights_y"][k] = controller.neuron_y.w
-            out["P_x"][k] = controller.neuron_x.P
-            out["P_y"][k] = controller.neuron_y.P
-        else:
-            out["weights_x"][k] = controller.neuron_x.w0
-            out["weights_y"][k] = controller.neuron_y.w0
-            out["P_x"][k] = controller.neuron_x.P0
-            out["P_y"][k] = controller.neuron_y.P0
-            out["v"][k] = out["w"][k] = 0.0
-        leader.advance(dt)
-        followers.advance(dt)
-    return out
+    fol0 = np.atleast_2d(np.asarray(follower_initial, dtype=float))[None]
+    batch_camera = camera.batch if isinstance(camera, ModelCamera) else _OneRunAsBatch(camera)
+    out = simulate(path, fol0, controller, batch_camera, duration, rate, robot, leader_initial=leader_initial)
+    return {name: (arr if name in ("t", "leader_cmd") else arr[:, 0]) for name, arr in out.items()}

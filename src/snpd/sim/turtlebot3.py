@@ -19,12 +19,13 @@ Every function works on arrays with leading batch dimensions: a pose is ``(..., 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from snpd.errors import ParameterError
 
-__all__ = ["TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "wheel_speeds", "body_velocity"]
+__all__ = ["TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "wheel_speeds", "body_velocity", "integrate_arcs"]
 
 
 @dataclass(frozen=True)
@@ -69,22 +70,38 @@ def body_velocity(wheel: np.ndarray, p: TurtleBot3Params, slip: np.ndarray | flo
     return 0.5 * (ground[..., 0] + ground[..., 1]), (ground[..., 1] - ground[..., 0]) / p.wheel_separation
 
 
-def _advance_pose(pose: np.ndarray, v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
-    """Exact motion along an arc with constant (v, w) for h seconds."""
-    th = pose[..., 2]
+def _sinc(a: np.ndarray) -> np.ndarray:
+    """sin(a)/a; by its Taylor series where every |a| < 0.05 (exact to round-off there, and the
+    usual case: a substep turns a robot by thousandths of a radian)."""
+    if np.max(np.abs(a), initial=0.0) < 0.05:
+        a2 = a * a
+        return 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
+    safe = np.where(a == 0.0, 1.0, a)
+    return np.where(a == 0.0, 1.0, np.sin(safe) / safe)
+
+
+def integrate_arcs(pose: np.ndarray, v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
+    """Pose after consecutive arcs of ``h`` seconds each with constant ``(v[i], w[i])`` (axis 0: arcs).
+
+    Exact for each arc: the chord has length ``v h sinc(w h / 2)`` and points along the heading at
+    the middle of the arc. The heading is not wrapped.
+    """
     dth = w * h
-    small = np.abs(dth) < 1e-9
-    # sin(x)/x and (1-cos x)/x, with their limits near zero
-    safe = np.where(small, 1.0, dth)
-    a = np.where(small, 1.0 - dth**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, dth / 2.0, (1.0 - np.cos(safe)) / safe)
-    dist = v * h
-    c, s = np.cos(th), np.sin(th)
-    x = pose[..., 0] + dist * (a * c - b * s)
-    y = pose[..., 1] + dist * (a * s + b * c)
-    out = np.stack([x, y, th + dth], axis=-1)
-    out[..., 2] = np.mod(out[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    heading = pose[..., 2] + np.concatenate([np.zeros_like(dth[:1]), np.cumsum(dth[:-1], axis=0)])
+    mid = heading + 0.5 * dth
+    chord = v * h * _sinc(0.5 * dth)
+    out = np.empty_like(pose)
+    # cumsum adds in order whatever the array's shape; np.sum may pair terms differently for a
+    # single run than for a batch, and a batch member must reproduce its single run bit for bit
+    out[..., 0] = pose[..., 0] + np.cumsum(chord * np.cos(mid), axis=0)[-1]
+    out[..., 1] = pose[..., 1] + np.cumsum(chord * np.sin(mid), axis=0)[-1]
+    out[..., 2] = heading[-1] + dth[-1]
     return out
+
+
+def _wrap(pose: np.ndarray) -> np.ndarray:
+    pose[..., 2] = np.mod(pose[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    return pose
 
 
 @dataclass
@@ -104,12 +121,20 @@ class TurtleBot3:
     place) is applied to the ground motion but not to the encoders, so the odometry drifts.
     """
 
-    def __init__(self, initial_pose, params: TurtleBot3Params | None = None) -> None:
+    def __init__(self, initial_pose, params: TurtleBot3Params | None = None, wheel_time_constant: Any = None) -> None:
+        """``wheel_time_constant`` overrides ``params.wheel_time_constant`` with one value per robot
+        (an array broadcastable to the batch shape), for batches of runs with different lags."""
         self.params = params or TurtleBot3Params()
         pose = np.array(initial_pose, dtype=float)
         if pose.shape[-1:] != (3,) or not np.all(np.isfinite(pose)):
             raise ParameterError("initial_pose", initial_pose, "must be finite (x, y, theta)")
+        tau = np.asarray(self.params.wheel_time_constant if wheel_time_constant is None else wheel_time_constant, dtype=float)
+        if not np.all(np.isfinite(tau)) or np.any(tau < 0):
+            raise ParameterError("robot.wheel_time_constant", tau.tolist(), "must be finite and >= 0")
+        self._tau = np.broadcast_to(tau, pose.shape[:-1])[..., None]  # per robot, against the wheel axis
+        self._factors: tuple[float, np.ndarray, np.ndarray] | None = None
         self.slip = np.zeros(pose.shape[:-1] + (2,))
+        self._odom_diverged = False
         self.state = RobotState(
             pose=pose, wheel=np.zeros(pose.shape[:-1] + (2,)), odom=pose.copy(),
             command=np.zeros(pose.shape[:-1] + (2,)),
@@ -124,24 +149,45 @@ class TurtleBot3:
         return self.state.command
 
     def advance(self, dt: float) -> RobotState:
-        """Integrate for ``dt`` seconds with the current command held."""
+        """Integrate for ``dt`` seconds with the current command held.
+
+        Each of the ``substeps`` arcs uses the exact mean wheel speeds over its interval (the wheels
+        approach their targets exponentially), so the only approximation is constant body velocity
+        within a substep. All substeps are computed at once along a leading axis.
+        """
         p = self.params
         st = self.state
+        n = p.substeps
+        h = dt / n
         target = wheel_speeds(st.command[..., 0], st.command[..., 1], p)
-        h = dt / p.substeps
-        decay = np.exp(-h / p.wheel_time_constant) if p.wheel_time_constant > 0 else 0.0
-        # mean of an exponential approach over one substep, for the exact average velocity
-        mean_frac = (1.0 - decay) * p.wheel_time_constant / h if p.wheel_time_constant > 0 else 0.0
-        pose, odom, wheel = st.pose, st.odom, st.wheel
-        for _ in range(p.substeps):
-            mean_wheel = target + (wheel - target) * mean_frac
-            v, w = body_velocity(mean_wheel, p, self.slip)
-            pose = _advance_pose(pose, v, w, h)
+        decay, mean_frac = self._lag_factors(h)
+        powers = decay[None] ** np.arange(n).reshape((n,) + (1,) * decay.ndim)  # decay^i, i = 0..n-1
+        gap = st.wheel - target
+        mean_wheel = target + gap * (powers * mean_frac)
+        if not self._odom_diverged and np.any(self.slip):
+            self._odom_diverged = True  # from now on the encoders and the ground disagree
+        v, w = body_velocity(mean_wheel, p, self.slip)
+        pose = _wrap(integrate_arcs(st.pose, v, w, h))
+        if self._odom_diverged:
             v_enc, w_enc = body_velocity(mean_wheel, p)
-            odom = _advance_pose(odom, v_enc, w_enc, h)
-            wheel = target + (wheel - target) * decay
-        st.pose, st.odom, st.wheel = pose, odom, wheel
+            st.odom = _wrap(integrate_arcs(st.odom, v_enc, w_enc, h))
+        else:
+            st.odom = pose.copy()
+        st.pose = pose
+        st.wheel = target + gap * (powers[-1] * decay)
         return st
+
+    def _lag_factors(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per substep of ``h`` s: the wheel-speed decay ``exp(-h/tau)`` and the mean fraction of the
+        remaining gap over the substep, ``tau (1 - decay) / h`` (0 and 0 for no lag)."""
+        if self._factors is None or self._factors[0] != h:
+            tau = self._tau
+            lagged = tau > 0
+            safe = np.where(lagged, tau, 1.0)
+            decay = np.where(lagged, np.exp(-h / safe), 0.0)
+            mean_frac = np.where(lagged, (1.0 - decay) * safe / h, 0.0)
+            self._factors = (h, decay, mean_frac)
+        return self._factors[1], self._factors[2]
 
     @property
     def velocity(self) -> np.ndarray:

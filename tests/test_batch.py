@@ -1,0 +1,52 @@
+"""The lockstep batch simulator against the single-run simulator (same math, same streams)."""
+
+import numpy as np
+import pytest
+
+from snpd.batch import group_key, run_batch, simulate_group
+from snpd.config import scenario_from_dict
+from snpd.experiment import run_scenario, summarize
+
+
+def varied_scenarios(n, duration=6.0):
+    rng = np.random.default_rng(11)
+    out = []
+    for i in range(n):
+        out.append(scenario_from_dict({
+            "duration": duration, "seed": int(rng.integers(0, 1000)),
+            "controller": {"neuron_x": {"lam": float(rng.choice([0.0, 1e-3, 5e-3])), "eta": float(rng.uniform(0.05, 0.3))},
+                           "neuron_y": {"R": float(rng.uniform(5e-4, 2e-3)), "w0": [float(rng.uniform(0, 2)), 0.0]}},
+            "camera": {"noise_xy": float(rng.uniform(0, 0.003)), "noise_theta": float(rng.uniform(0, 0.01)),
+                       "latency_frames": int(rng.integers(0, 5)), "drop_probability": float(rng.uniform(0, 0.3))},
+            "robot": {"wheel_time_constant": float(rng.choice([0.0, 0.05, 0.2]))},
+            "follower_initial": [float(rng.uniform(-1.2, -0.6)), float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.5, 0.5))],
+        }))
+    return out
+
+
+def test_batch_members_equal_single_runs_exactly():
+    scenarios = varied_scenarios(7)
+    assert len({group_key(s) for s in scenarios}) == 1
+    batch = simulate_group(scenarios, record="full")
+    for b, s in enumerate(scenarios):
+        single = run_scenario(s)
+        for name in ("follower_pose", "leader_pose", "weights_x", "weights_y", "P_x", "v", "w", "saturated", "valid"):
+            np.testing.assert_array_equal(batch[name][:, b], single[name], err_msg=f"run {b}: {name}")
+        np.testing.assert_array_equal(batch["e_x"][:, b], single["e_x"])
+
+
+def test_run_batch_summaries_match_single_summaries():
+    scenarios = varied_scenarios(5, duration=12.0)
+    # a scenario with another path forms its own group
+    scenarios.append(scenario_from_dict({"duration": 12.0, "path": {"kind": "straight", "speed": 0.15}}))
+    results = run_batch(scenarios, max_batch=3)
+    for s, r in zip(scenarios, results):
+        expected = summarize(run_scenario(s), s)
+        assert r == expected
+
+
+def test_batch_group_must_share_structure():
+    a = scenario_from_dict({"duration": 5.0})
+    b = scenario_from_dict({"duration": 6.0})
+    with pytest.raises(ValueError, match="scenarios"):
+        simulate_group([a, b])
