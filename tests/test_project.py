@@ -22,7 +22,7 @@ def test_readme_begins_with_two_commands_and_ci_runs_the_test_one():
 
 
 # layer order of DESIGN.md: a module may import only modules at its own level or below
-LAYERS = ["errors", "neuron", "formation", "vision", "sim", "experiment", "batch", "report", "config", "reproduce", "sweep", "cli", "ros"]
+LAYERS = ["errors", "neuron", "formation", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "sweep", "cli", "ros"]
 CORE = {"neuron", "formation", "vision", "sim"}
 
 

@@ -32,6 +32,38 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from snpd.config import ConfigError
+    from snpd.sweep import PRESETS, expand, load_sweep, run_sweep
+    from snpd.sweep_report import aggregate, plot_sweep, read_results, write_aggregate
+
+    if (args.config is None) == (args.preset is None):
+        raise ConfigError("--config/--preset", None, "give exactly one of --config FILE or --preset NAME")
+    if args.workers < 1:
+        raise ConfigError("--workers", args.workers, "must be >= 1")
+    if args.preset is not None and args.preset not in PRESETS:
+        raise ConfigError("--preset", args.preset, f"unknown preset; known: {', '.join(PRESETS)}")
+    spec = load_sweep(args.preset if args.preset else args.config)
+    name = args.preset or Path(args.config).stem
+    out = Path(args.out or f"runs/sweep-{name}")
+    runs, scenarios = expand(spec)  # validates every run before anything starts
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers} worker(s)"
+    print(f"snpd sweep: {len(runs)} runs ({len(runs) // len(spec.seeds)} points x {len(spec.seeds)} seeds), "
+          f"{scenarios[0].duration:g} s each, on {where} -> {out}")
+    results = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                        chunk_size=args.chunk, progress=not args.no_progress)
+    params, rows = read_results(results)
+    agg = aggregate(params, rows)
+    write_aggregate(agg, out / "summary.csv")
+    figs = plot_sweep(agg, params, out, scenarios[0].duration)
+    cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", "saturation_last_10s_mean"]
+    print("  ".join(f"{c:>14.14}" for c in cols))
+    for row in agg:
+        print("  ".join(f"{'-' if row[c] is None else format(row[c], '.4g'):>14}" for c in cols))
+    print(f"\nwrote {results}, {out / 'summary.csv'} and {len(figs)} figures in {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="snpd", description="Adaptive leader-follower formation control with a regularized-EKF SNPD."
@@ -48,6 +80,20 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--config", help="YAML file overriding any parameter (see README)")
     rep.add_argument("--camera", choices=["model", "render"], help="camera: fast noise model (default) or rendered frames + AprilTag detection")
     rep.set_defaults(func=_cmd_reproduce)
+    sw = sub.add_parser(
+        "sweep", help="many runs over a grid or random ranges of parameters, in parallel",
+        description="Run a parameter sweep (see snpd.sweep for the YAML format) into a results table, "
+        "aggregated statistics and figures. Results are written as runs finish; --resume continues.",
+    )
+    sw.add_argument("--config", help="sweep specification (YAML)")
+    sw.add_argument("--preset", help="a built-in sweep: lambda")
+    sw.add_argument("--out", help="output folder (default runs/sweep-NAME)")
+    sw.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    sw.add_argument("--scheduler", help="address of a Dask distributed scheduler (instead of local workers)")
+    sw.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    sw.add_argument("--chunk", type=int, default=500, help="runs per lockstep batch / task (default 500)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
     from snpd import cli_vision
 
     cli_vision.register(sub)

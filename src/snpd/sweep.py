@@ -1,0 +1,338 @@
+"""Parameter sweeps: many runs over a grid or random ranges, in lockstep batches, in parallel.
+
+A sweep specification (YAML)::
+
+    base:                      # scenario overrides for every run (as in a --config file)
+      duration: 120
+    grid:                      # cartesian product of the axes
+      controller.neuron.lam: [0, 0.001, 0.01]
+      noise:                   # a named axis of zipped keys (equal-length lists)
+        camera.noise_xy: [0.0007, 0.0014]
+        camera.noise_theta: [0.003, 0.006]
+    random:                    # optional: n points drawn from ranges (seeded by random_seed)
+      n: 50
+      params:
+        controller.neuron.eta: {uniform: [0.05, 0.3]}
+        camera.latency_frames: {choice: [1, 2, 3, 4]}
+    seeds: 20                  # seeds 0..19 for every point, or a list of seeds
+
+Every run is ``base`` + one point + one seed; all of them are built and validated before the
+first one starts. Runs are executed in chunks (lockstep batches, :func:`snpd.batch.run_batch`) by
+local worker processes or on a Dask cluster; each finished chunk is appended to ``results.csv`` at
+once, so an interrupted sweep keeps what it finished and ``resume`` continues.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+import yaml
+
+from snpd.batch import run_batch
+from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict
+from snpd.experiment import Scenario
+
+__all__ = ["SweepSpec", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
+
+# the preset of the README: where does the unregularized controller fail, and how much lambda is
+# enough? Noise levels are the measured rendered-camera noise times 1, 2 and 4; 120 s so that a
+# failure after the paper's 50 s is still seen.
+PRESETS: dict[str, dict[str, Any]] = {
+    "lambda": {
+        "base": {"duration": 120.0},
+        "grid": {
+            "controller.neuron.lam": [0.0, 0.0002, 0.0005, 0.001, 0.002, 0.005, 0.01],
+            "noise": {"camera.noise_xy": [0.0007, 0.0014, 0.0028], "camera.noise_theta": [0.003, 0.006, 0.012]},
+        },
+        "seeds": 20,
+    }
+}
+
+METRIC_COLUMNS = (
+    "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
+    "rms_error_all_m", "rms_error_last_10s_m", "max_error_last_10s_m", "final_error_m",
+    "saturation_all", "saturation_last_10s", "failure_time_s", "failed", "frames_valid_fraction",
+)
+
+
+@dataclass(frozen=True)
+class Run:
+    run_id: int
+    point: dict[str, Any]  # swept column -> value (named zipped axes expanded to their keys)
+    seed: int
+    overrides: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    base: dict[str, Any]
+    grid: dict[str, Any]
+    random: dict[str, Any] | None
+    seeds: tuple[int, ...]
+    random_seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"base": self.base, "grid": self.grid, "random": self.random, "seeds": list(self.seeds),
+                "random_seed": self.random_seed}
+
+
+def _nest(dotted: str, value: Any) -> dict[str, Any]:
+    out: Any = value
+    for part in reversed(dotted.split(".")):
+        out = {part: out}
+    return out
+
+
+def _plain(v: Any) -> Any:
+    return v.item() if hasattr(v, "item") else v
+
+
+def load_sweep(source: str | Path | dict[str, Any]) -> SweepSpec:
+    """A sweep from a YAML file, a preset name or a mapping. Raises :class:`ConfigError`."""
+    if isinstance(source, dict):
+        data = dict(source)
+    elif isinstance(source, str) and source in PRESETS:
+        data = dict(PRESETS[source])
+    else:
+        data = read_config_file(source)
+    known = {"base", "grid", "random", "seeds", "random_seed"}
+    for key in data:
+        if key not in known:
+            raise ConfigError(f"sweep.{key}", data[key], f"unknown key; known keys: {', '.join(sorted(known))}")
+    base = data.get("base") or {}
+    if not isinstance(base, dict):
+        raise ConfigError("sweep.base", base, "must be a mapping of scenario parameters")
+    grid = data.get("grid") or {}
+    if not isinstance(grid, dict):
+        raise ConfigError("sweep.grid", grid, "must be a mapping of parameter -> list of values")
+    for name, axis in grid.items():
+        if isinstance(axis, dict):
+            lengths = {len(v) if isinstance(v, list) else -1 for v in axis.values()}
+            if -1 in lengths or len(lengths) != 1 or 0 in lengths:
+                raise ConfigError(f"sweep.grid.{name}", axis, "a named axis maps keys to non-empty lists of equal length")
+        elif not isinstance(axis, list) or not axis:
+            raise ConfigError(f"sweep.grid.{name}", axis, "must be a non-empty list of values")
+    rnd = data.get("random")
+    if rnd is not None:
+        if not isinstance(rnd, dict) or not isinstance(rnd.get("n"), int) or rnd["n"] < 1 or not isinstance(rnd.get("params"), dict):
+            raise ConfigError("sweep.random", rnd, "needs n (an integer >= 1) and params (key -> {uniform|loguniform: [lo, hi]} or {choice: [...]})")
+        for key, dist in rnd["params"].items():
+            ok = isinstance(dist, dict) and len(dist) == 1
+            kind, arg = next(iter(dist.items())) if ok else (None, None)
+            if kind in ("uniform", "loguniform"):
+                ok = isinstance(arg, list) and len(arg) == 2 and all(isinstance(a, (int, float)) for a in arg) and arg[0] <= arg[1]
+                ok = ok and (kind == "uniform" or arg[0] > 0)
+            elif kind == "choice":
+                ok = isinstance(arg, list) and len(arg) > 0
+            else:
+                ok = False
+            if not ok:
+                raise ConfigError(f"sweep.random.params.{key}", dist, "must be {uniform: [lo, hi]}, {loguniform: [lo, hi]} (lo > 0) or {choice: [...]}")
+    seeds = data.get("seeds", 1)
+    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
+        seeds = tuple(range(seeds))
+    elif isinstance(seeds, list) and seeds and all(isinstance(s, int) and s >= 0 for s in seeds):
+        seeds = tuple(seeds)
+    else:
+        raise ConfigError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
+    rs = data.get("random_seed", 0)
+    if not isinstance(rs, int) or rs < 0:
+        raise ConfigError("sweep.random_seed", rs, "must be an integer >= 0")
+    if not grid and rnd is None:
+        grid = {}
+    return SweepSpec(base=base, grid=grid, random=rnd, seeds=seeds, random_seed=rs)
+
+
+def _points(spec: SweepSpec) -> list[dict[str, Any]]:
+    axes = []
+    for name, axis in spec.grid.items():
+        if isinstance(axis, dict):
+            n = len(next(iter(axis.values())))
+            axes.append([{k: axis[k][i] for k in axis} for i in range(n)])
+        else:
+            axes.append([{name: v} for v in axis])
+    grid_points = [dict(kv for d in combo for kv in d.items()) for combo in itertools.product(*axes)] or [{}]
+    if spec.random is None:
+        return grid_points
+    rng = np.random.default_rng(spec.random_seed)
+    out = []
+    for gp in grid_points:
+        for _ in range(spec.random["n"]):
+            p = dict(gp)
+            for key, dist in spec.random["params"].items():
+                kind, arg = next(iter(dist.items()))
+                if kind == "uniform":
+                    p[key] = float(rng.uniform(arg[0], arg[1]))
+                elif kind == "loguniform":
+                    p[key] = float(math.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]))))
+                else:
+                    p[key] = _plain(arg[int(rng.integers(len(arg)))])
+            out.append(p)
+    return out
+
+
+def expand(spec: SweepSpec) -> tuple[list[Run], list[Scenario]]:
+    """Every run of the sweep, in a fixed order, and its validated scenario."""
+    runs, scenarios = [], []
+    for point in _points(spec):
+        overrides = dict(spec.base)
+        for key, value in point.items():
+            overrides = merge(overrides, _nest(key, value))
+        for seed in spec.seeds:
+            ov = merge(overrides, {"seed": seed})
+            try:
+                s = scenario_from_dict(ov)
+            except ConfigError as exc:
+                raise ConfigError(exc.name, exc.value, f"{exc.reason} (in the sweep point {point})") from exc
+            runs.append(Run(len(runs), point, seed, ov))
+            scenarios.append(s)
+    return runs, scenarios
+
+
+def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
+    fw, mw = summary["final_weights"], summary["max_weights"]
+    ft = summary["failure_time_s"]
+    return {
+        "final_w1_x": fw["x"][0], "final_w2_x": fw["x"][1], "final_w1_y": fw["y"][0], "final_w2_y": fw["y"][1],
+        "max_w1_x": mw["x"][0], "max_w1_y": mw["y"][0],
+        "rms_error_all_m": summary["rms_error_m"]["all"], "rms_error_last_10s_m": summary["rms_error_m"]["last_10s"],
+        "max_error_last_10s_m": summary["max_error_m_last_10s"], "final_error_m": summary["final_error_m"],
+        "saturation_all": summary["saturation_fraction"]["all"],
+        "saturation_last_10s": summary["saturation_fraction"]["last_10s"],
+        "failure_time_s": ft, "failed": int(ft is not None), "frames_valid_fraction": summary["frames_valid_fraction"],
+    }
+
+
+def run_chunk(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
+    """One task: a lockstep batch of runs -> flattened metrics (picklable, for workers and Dask)."""
+    return [flatten_summary(s) for s in run_batch(scenarios)]
+
+
+def _columns(runs: Sequence[Run]) -> list[str]:
+    point_cols: list[str] = []
+    for r in runs:
+        for k in r.point:
+            if k not in point_cols:
+                point_cols.append(k)
+    return ["run_id", "seed", *point_cols, *METRIC_COLUMNS]
+
+
+def _read_done(path: Path) -> set[int]:
+    if not path.is_file():
+        return set()
+    with path.open(newline="") as fh:
+        return {int(row["run_id"]) for row in csv.DictReader(fh)}
+
+
+class _Progress:
+    def __init__(self, total: int, done: int, stream=sys.stderr) -> None:
+        self.total, self.done, self.stream, self.t0 = total, done, stream, time.monotonic()
+        self._start = done
+
+    def update(self, n: int) -> None:
+        self.done += n
+        el = time.monotonic() - self.t0
+        rate = (self.done - self._start) / el if el > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        width = 30
+        fill = int(width * self.done / max(1, self.total))
+        self.stream.write(f"\rsweep [{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} runs, "
+                          f"{rate:.0f} runs/s, {eta:.0f} s left   ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | Path,
+    workers: int = 1,
+    scheduler: str | None = None,
+    resume: bool = False,
+    chunk_size: int = 500,
+    progress: bool = True,
+    submit: Callable[..., Any] | None = None,
+) -> Path:
+    """Run every run of ``spec`` not yet in ``out_dir/results.csv``; returns the results path.
+
+    ``workers`` local processes (1: in this process), or ``scheduler`` the address of a Dask
+    distributed scheduler. Raises :class:`ConfigError` before anything runs if the spec is invalid,
+    or if ``resume`` finds a different sweep in ``out_dir``.
+    """
+    runs, scenarios = expand(spec)
+    out = Path(out_dir)
+    spec_file, results = out / "sweep.yaml", out / "results.csv"
+    stored = spec.to_dict()
+    if results.exists() and not resume:
+        raise ConfigError("--out", str(out), "already holds a sweep; use --resume to continue it or another --out")
+    if resume and spec_file.is_file():
+        previous = yaml.safe_load(spec_file.read_text())
+        if previous != json.loads(json.dumps(stored)):
+            raise ConfigError("--resume", str(spec_file), "the stored sweep differs from this one; use another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    spec_file.write_text(yaml.safe_dump(json.loads(json.dumps(stored)), sort_keys=False))
+    done = _read_done(results)
+    todo = [i for i in range(len(runs)) if i not in done]
+    cols = _columns(runs)
+    new_file = not results.exists()
+    fh = results.open("a", newline="")
+    writer = csv.DictWriter(fh, fieldnames=cols)
+    if new_file:
+        writer.writeheader()
+        fh.flush()
+    bar = _Progress(len(runs), len(done)) if progress else None
+
+    def write(ids: Sequence[int], rows: Sequence[dict[str, Any]]) -> None:
+        for i, row in zip(ids, rows):
+            r = runs[i]
+            writer.writerow({"run_id": r.run_id, "seed": r.seed, **r.point, **{k: ("" if v is None else v) for k, v in row.items()}})
+        fh.flush()
+        if bar:
+            bar.update(len(ids))
+
+    # at most chunk_size runs per task, and at least one task per worker
+    size = max(1, min(chunk_size, math.ceil(len(todo) / max(1, workers if scheduler is None else 4 * workers))))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    try:
+        if scheduler is not None:
+            _run_dask(scheduler, chunks, scenarios, write)
+        elif workers <= 1:
+            for ids in chunks:
+                write(ids, run_chunk([scenarios[i] for i in ids]))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                pending = {pool.submit(run_chunk, [scenarios[i] for i in ids]): ids for ids in chunks}
+                while pending:
+                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        write(pending.pop(fut), fut.result())
+    finally:
+        fh.close()
+        if bar:
+            bar.close()
+    return results
+
+
+def _run_dask(address: str, chunks: Iterable[Sequence[int]], scenarios: Sequence[Scenario], write) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise ConfigError("--scheduler", address, "needs dask.distributed (pip install 'snpd[cluster]')") from exc
+    with Client(address, timeout="20s") as client:
+        futures = {}
+        for ids in chunks:
+            futures[client.submit(run_chunk, [scenarios[i] for i in ids], pure=False)] = ids
+        for fut in as_completed(futures):
+            write(futures[fut], fut.result())

@@ -1,0 +1,161 @@
+"""Sweeps: expansion, incremental results, resume, local workers and a real Dask cluster."""
+
+import csv
+
+import numpy as np
+import pytest
+import yaml
+
+from snpd.batch import run_batch
+from snpd.cli import main
+from snpd.config import ConfigError
+from snpd.sweep import PRESETS, expand, flatten_summary, load_sweep, run_sweep
+from snpd.sweep_report import aggregate, read_results, t_quantile
+
+SMALL = {
+    "base": {"duration": 3.0},
+    "grid": {
+        "controller.neuron.lam": [0.0, 0.001],
+        "noise": {"camera.noise_xy": [0.0007, 0.0028], "camera.noise_theta": [0.003, 0.012]},
+    },
+    "seeds": 3,
+}
+
+
+def rows(path):
+    with open(path, newline="") as fh:
+        return sorted(csv.DictReader(fh), key=lambda r: int(r["run_id"]))
+
+
+def test_expand_grid_zipped_axes_and_seeds():
+    runs, scenarios = expand(load_sweep(SMALL))
+    assert len(runs) == 2 * 2 * 3
+    combos = {(s.controller.neuron_x.lam, s.controller.neuron_y.lam, s.camera.noise_xy, s.camera.noise_theta, s.seed) for s in scenarios}
+    assert len(combos) == 12
+    assert all(s.duration == 3.0 for s in scenarios)
+    # zipped: noise_xy and noise_theta move together
+    assert {(s.camera.noise_xy, s.camera.noise_theta) for s in scenarios} == {(0.0007, 0.003), (0.0028, 0.012)}
+    assert runs[0].point == {"controller.neuron.lam": 0.0, "camera.noise_xy": 0.0007, "camera.noise_theta": 0.003}
+
+
+def test_random_points_are_seeded_and_in_range():
+    spec = {"base": {"duration": 2.0}, "random": {"n": 10, "params": {
+        "controller.neuron.eta": {"uniform": [0.05, 0.3]}, "controller.neuron.lam": {"loguniform": [1e-4, 1e-2]},
+        "camera.latency_frames": {"choice": [1, 2, 3]}}}, "seeds": [4]}
+    runs_a, sc_a = expand(load_sweep(spec))
+    runs_b, _ = expand(load_sweep(spec))
+    assert [r.point for r in runs_a] == [r.point for r in runs_b]
+    assert all(0.05 <= s.controller.neuron_x.eta <= 0.3 and 1e-4 <= s.controller.neuron_x.lam <= 1e-2 for s in sc_a)
+    assert {s.camera.latency_frames for s in sc_a} <= {1, 2, 3} and all(s.seed == 4 for s in sc_a)
+
+
+@pytest.mark.parametrize("spec, name", [
+    ({"grdi": {}}, "sweep.grdi"),
+    ({"grid": {"controller.neuron.lam": []}}, "sweep.grid.controller.neuron.lam"),
+    ({"grid": {"n": {"camera.noise_xy": [1, 2], "camera.noise_theta": [1]}}}, "sweep.grid.n"),
+    ({"grid": {"controller.neuron.lam": [0.0, 1.5]}}, "controller.neuron.lam"),
+    ({"grid": {"controller.neuron.lamda": [0.0]}}, "controller.neuron.lamda"),
+    ({"seeds": 0}, "sweep.seeds"),
+    ({"random": {"n": 3, "params": {"controller.neuron.eta": {"normal": [0, 1]}}}}, "sweep.random.params.controller.neuron.eta"),
+])
+def test_bad_sweeps_rejected_with_the_key(spec, name):
+    with pytest.raises(ConfigError) as info:
+        expand(load_sweep(spec))
+    assert info.value.name == name
+
+
+def test_results_match_direct_batch_runs(tmp_path):
+    spec = load_sweep(SMALL)
+    path = run_sweep(spec, tmp_path / "s", workers=1, progress=False, chunk_size=5)
+    got = rows(path)
+    runs, scenarios = expand(spec)
+    assert [int(r["run_id"]) for r in got] == list(range(len(runs)))
+    expected = [flatten_summary(s) for s in run_batch(scenarios)]
+    for row, exp in zip(got, expected):
+        assert float(row["final_w1_x"]) == pytest.approx(exp["final_w1_x"], rel=1e-12)
+        assert float(row["rms_error_last_10s_m"]) == pytest.approx(exp["rms_error_last_10s_m"], rel=1e-12)
+        assert int(row["failed"]) == exp["failed"]
+
+
+def test_interrupted_sweep_resumes_without_redoing(tmp_path):
+    spec = load_sweep(SMALL)
+    full = rows(run_sweep(spec, tmp_path / "full", progress=False))
+    out = tmp_path / "cut"
+    run_sweep(spec, out, progress=False, chunk_size=4)
+    lines = (out / "results.csv").read_text().splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(lines[:6]))  # as if killed after 5 runs
+    with pytest.raises(ConfigError, match="--resume"):
+        run_sweep(spec, out, progress=False)
+    run_sweep(spec, out, resume=True, progress=False)
+    resumed = rows(out / "results.csv")
+    assert [r["run_id"] for r in resumed] == [r["run_id"] for r in full]
+    assert resumed == full
+    other = load_sweep({**SMALL, "seeds": 2})
+    with pytest.raises(ConfigError, match="differs"):
+        run_sweep(other, out, resume=True, progress=False)
+
+
+def test_local_workers_give_the_same_table(tmp_path):
+    spec = load_sweep(SMALL)
+    one = rows(run_sweep(spec, tmp_path / "one", workers=1, progress=False))
+    two = rows(run_sweep(spec, tmp_path / "two", workers=2, progress=False, chunk_size=3))
+    assert one == two
+
+
+def test_dask_local_cluster_gives_the_same_table(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = load_sweep(SMALL)
+    local = rows(run_sweep(spec, tmp_path / "local", progress=False))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, worker_dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        remote = rows(run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False, chunk_size=2))
+    assert remote == local
+
+
+def test_aggregate_statistics_by_hand():
+    params = ["p"]
+    data = [{"p": 1.0, "failed": f, "failure_time_s": t, **{m: v for m in
+             ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_last_10s_m", "saturation_last_10s", "saturation_all")}}
+            for f, t, v in ((1, 10.0, 1.0), (0, None, 2.0), (1, 30.0, 3.0))]
+    (row,) = aggregate(params, data)
+    assert row["n"] == 3 and row["failure_fraction"] == pytest.approx(2 / 3)
+    assert row["failure_time_median_s"] == 20.0
+    assert row["final_w1_x_mean"] == 2.0
+    # 95 % CI half width: t(0.975, 2) * s / sqrt(n) = 4.303 * 1 / sqrt(3)
+    assert row["final_w1_x_ci95"] == pytest.approx(4.303 / np.sqrt(3), rel=2e-3)
+
+
+def test_t_quantile_against_tables():
+    for dof, t in ((1, 12.706), (2, 4.303), (3, 3.182), (5, 2.571), (19, 2.093), (100, 1.984)):
+        assert t_quantile(0.975, dof) == pytest.approx(t, rel=2e-3)
+
+
+def test_cli_sweep_end_to_end(tmp_path, capsys):
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump(SMALL, sort_keys=False))
+    out = tmp_path / "out"
+    assert main(["sweep", "--config", str(cfg), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    params, table = read_results(out / "results.csv")
+    assert params == ["controller.neuron.lam", "camera.noise_xy", "camera.noise_theta"] and len(table) == 12
+    assert len(list(csv.DictReader(open(out / "summary.csv")))) == 4
+    for f in ("failure_vs_lam.png", "final_w1_x_vs_lam.png", "saturation_last_10s_vs_lam.png", "failure_heatmap.png"):
+        assert (out / f).read_bytes()[:4] == b"\x89PNG"
+    assert "12 runs" in capsys.readouterr().out
+
+
+def test_cli_sweep_rejects_bad_input_before_running(tmp_path, capsys):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("grid:\n  controller.neuron.eta: [0.1, -1]\n")
+    assert main(["sweep", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    assert "controller.neuron.eta=-1" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    assert main(["sweep", "--preset", "nonsense"]) == 2
+
+
+def test_lambda_preset_shape():
+    runs, scenarios = expand(load_sweep("lambda"))
+    lams = sorted({s.controller.neuron_x.lam for s in scenarios})
+    assert lams[0] == 0.0 and lams[-1] == 0.01
+    assert len({s.camera.noise_theta for s in scenarios}) == 3
+    assert len(runs) == len(lams) * 3 * 20 and PRESETS["lambda"]["seeds"] == 20
