@@ -8,6 +8,7 @@ import pytest
 from snpd.errors import ParameterError
 from snpd.sim.camera_model import CameraModelParams, ModelCamera
 from snpd.sim.paths import Circle, FigureEight, Straight, VelocityProfile, Waypoints, make_path
+from snpd.formation import wrap_angle
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
 IDEAL = TurtleBot3Params(wheel_time_constant=0.0, command_resolution=0.0, substeps=1)
@@ -28,7 +29,7 @@ def test_straight_line_with_wheel_lag_matches_analytic():
     for _ in range(30):
         r.advance(1 / 30)
     expected = 0.2 * (1.0 - 0.1 * (1 - math.exp(-10.0)))
-    assert r.state.pose[0] == pytest.approx(expected, rel=1e-12)
+    assert r.state.pose[0] == pytest.approx(expected, rel=1e-9)  # quadrature: 1e-10 per step
     assert r.velocity[0] == pytest.approx(0.2 * (1 - math.exp(-10.0)), rel=1e-12)
 
 
@@ -41,14 +42,30 @@ def test_ideal_circle_is_exact():
     np.testing.assert_allclose(r.state.pose, [0.4 * math.sin(th), 0.4 * (1 - math.cos(th)), th], atol=1e-13)
 
 
-def test_substeps_converge():
-    def run(n):
-        r = TurtleBot3([0.0, 0.0, 0.0], TurtleBot3Params(substeps=n))
-        for k in range(60):
-            r.command(0.2 * math.sin(k / 10), 1.5 * math.cos(k / 7))
-            r.advance(1 / 30)
-        return r.state.pose
-    assert np.max(np.abs(run(10) - run(200))) < 1e-5
+def test_one_substep_matches_fine_stepping():
+    # reference: 2000 tiny Euler-midpoint steps per control step of the same lagged dynamics
+    def reference(cmds, tau=0.1, n=2000, dt=1 / 30):
+        p, wl = np.zeros(3), np.zeros(2)
+        for v, w in cmds:
+            cmd = np.clip(np.round(np.array([v, w]) / 0.01) * 0.01, [-0.26, -1.82], [0.26, 1.82])
+            target = wheel_speeds(cmd[0], cmd[1], TurtleBot3Params())
+            h = dt / n
+            for _ in range(n):
+                mid = target + (wl - target) * math.exp(-h / 2 / tau)
+                vv = 0.5 * 0.033 * (mid[0] + mid[1])
+                ww = 0.033 * (mid[1] - mid[0]) / 0.287
+                p = p + [vv * h * math.cos(p[2] + ww * h / 2), vv * h * math.sin(p[2] + ww * h / 2), ww * h]
+                wl = target + (wl - target) * math.exp(-h / tau)
+        return p
+
+    cmds = [(0.2 * math.sin(k / 10), 1.5 * math.cos(k / 7)) for k in range(45)]
+    r = TurtleBot3([0.0, 0.0, 0.0])
+    for v, w in cmds:
+        r.command(v, w)
+        r.advance(1 / 30)
+    ref = reference(cmds)
+    assert np.max(np.abs(r.state.pose[:2] - ref[:2])) < 1e-7
+    assert abs(wrap_angle(r.state.pose[2] - ref[2])) < 1e-7
 
 
 def test_firmware_resolution_and_limits():

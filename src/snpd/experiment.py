@@ -49,13 +49,16 @@ class Metrics:
 
 
 # Options of the rendered camera (snpd.sim.render.make_rendered_camera). The camera hangs 3.0 m
-# above the middle of the default circle (chosen: a typical lab ceiling, and at 2 m both robots
-# are in view in only about half of the frames); quad_decimate 1.5 because at 3 m the 0.10 m tags
-# span about 22 px and decimation 2 misses them in about 11 % of frames (measured).
+# above the floor (chosen: a typical lab ceiling; at 2 m both robots are in view in only about
+# half of the frames), over (0, 0.75): its 5 degree tilt shifts the view by about 0.25 m towards
+# -y, and this keeps both robots' paths on the default circle (y from -0.25 to 1.45 m) at least
+# 45 px inside the image (over (0, 0.55) the follower left the view for 4 s). quad_decimate 1.5
+# because at 3 m the 0.10 m tags span about 22 px and decimation 2 misses them in about 11 % of
+# frames (measured).
 # frame_loss: frames lost in transport (chosen, 1 %); missed detections come from the pipeline itself,
 # so camera.drop_probability (the fast model's total) does not apply to the rendered camera.
 RENDER_DEFAULTS: dict[str, Any] = {
-    "center": [0.0, 0.55], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}, "frame_loss": 0.01,
+    "center": [0.0, 0.75], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}, "frame_loss": 0.01,
 }
 RENDER_KEYS = frozenset({"center", "camera_height", "detector", "checks", "world_from_camera", "calibration_frames", "frame_loss"})
 

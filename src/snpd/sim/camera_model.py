@@ -68,7 +68,7 @@ class BatchModelCamera:
     the batch it is in.
     """
 
-    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator], chunk: int = 64) -> None:
+    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator], chunk: int = 128) -> None:
         if len(params) != len(rngs) or not params:
             raise ParameterError("rngs", len(rngs), f"need one generator per run ({len(params)} runs)")
         self.params = list(params)

@@ -10,8 +10,10 @@ Defaults and their sources:
 * ``wheel_time_constant`` 0.1 s: chosen. The Dynamixel XM430 velocity loop with the firmware's
   acceleration profile reaches a commanded wheel speed within about a tenth of a second; this is an
   order-of-magnitude figure, not a measurement, and it is configurable.
-* ``substeps`` 10: chosen; integration step of 1/300 s at the 30 Hz control rate, far below the
-  wheel time constant, so the integration error is negligible (tests compare against finer steps).
+* ``substeps`` 1: chosen. Within a control step the command is constant, so the wheel speeds, the
+  body velocities and the heading are known in closed form; the position integral is done by
+  3-point Gauss-Legendre quadrature per substep, which one substep already makes exact to well
+  under a micrometre (a test compares against 2000 fine steps).
 
 Every function works on arrays with leading batch dimensions: a pose is ``(..., 3)``.
 """
@@ -25,7 +27,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 
-__all__ = ["TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "wheel_speeds", "body_velocity", "integrate_arcs"]
+__all__ = ["TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "wheel_speeds", "body_velocity"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +38,7 @@ class TurtleBot3Params:
     w_max: float = 1.82
     command_resolution: float = 0.01
     wheel_time_constant: float = 0.1
-    substeps: int = 10
+    substeps: int = 1
 
     def __post_init__(self) -> None:
         for name in ("wheel_radius", "wheel_separation", "v_max", "w_max"):
@@ -70,33 +72,9 @@ def body_velocity(wheel: np.ndarray, p: TurtleBot3Params, slip: np.ndarray | flo
     return 0.5 * (ground[..., 0] + ground[..., 1]), (ground[..., 1] - ground[..., 0]) / p.wheel_separation
 
 
-def _sinc(a: np.ndarray) -> np.ndarray:
-    """sin(a)/a; by its Taylor series where every |a| < 0.05 (exact to round-off there, and the
-    usual case: a substep turns a robot by thousandths of a radian)."""
-    if np.max(np.abs(a), initial=0.0) < 0.05:
-        a2 = a * a
-        return 1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))
-    safe = np.where(a == 0.0, 1.0, a)
-    return np.where(a == 0.0, 1.0, np.sin(safe) / safe)
-
-
-def integrate_arcs(pose: np.ndarray, v: np.ndarray, w: np.ndarray, h: float) -> np.ndarray:
-    """Pose after consecutive arcs of ``h`` seconds each with constant ``(v[i], w[i])`` (axis 0: arcs).
-
-    Exact for each arc: the chord has length ``v h sinc(w h / 2)`` and points along the heading at
-    the middle of the arc. The heading is not wrapped.
-    """
-    dth = w * h
-    heading = pose[..., 2] + np.concatenate([np.zeros_like(dth[:1]), np.cumsum(dth[:-1], axis=0)])
-    mid = heading + 0.5 * dth
-    chord = v * h * _sinc(0.5 * dth)
-    out = np.empty_like(pose)
-    # cumsum adds in order whatever the array's shape; np.sum may pair terms differently for a
-    # single run than for a batch, and a batch member must reproduce its single run bit for bit
-    out[..., 0] = pose[..., 0] + np.cumsum(chord * np.cos(mid), axis=0)[-1]
-    out[..., 1] = pose[..., 1] + np.cumsum(chord * np.sin(mid), axis=0)[-1]
-    out[..., 2] = heading[-1] + dth[-1]
-    return out
+# 3-point Gauss-Legendre nodes and weights on [0, 1]: exact for polynomials up to degree 5
+_GL_NODES = 0.5 * (1.0 + np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)]))
+_GL_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0
 
 
 def _wrap(pose: np.ndarray) -> np.ndarray:
@@ -132,7 +110,7 @@ class TurtleBot3:
         if not np.all(np.isfinite(tau)) or np.any(tau < 0):
             raise ParameterError("robot.wheel_time_constant", tau.tolist(), "must be finite and >= 0")
         self._tau = np.broadcast_to(tau, pose.shape[:-1])[..., None]  # per robot, against the wheel axis
-        self._factors: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._factors: tuple[float, tuple[np.ndarray, ...]] | None = None
         self.slip = np.zeros(pose.shape[:-1] + (2,))
         self._odom_diverged = False
         self.state = RobotState(
@@ -151,43 +129,57 @@ class TurtleBot3:
     def advance(self, dt: float) -> RobotState:
         """Integrate for ``dt`` seconds with the current command held.
 
-        Each of the ``substeps`` arcs uses the exact mean wheel speeds over its interval (the wheels
-        approach their targets exponentially), so the only approximation is constant body velocity
-        within a substep. All substeps are computed at once along a leading axis.
+        Each wheel approaches its commanded speed exponentially, so over a substep of ``h`` s the
+        body velocity is ``v(t) = v_T + (v_0 - v_T) exp(-t / tau)`` (likewise ``omega``) and the heading
+        is its exact integral; ``x`` and ``y`` integrate ``v cos(theta)`` and ``v sin(theta)`` by 3-point
+        Gauss-Legendre quadrature.
         """
         p = self.params
         st = self.state
-        n = p.substeps
-        h = dt / n
+        h = dt / p.substeps
         target = wheel_speeds(st.command[..., 0], st.command[..., 1], p)
-        decay, mean_frac = self._lag_factors(h)
-        powers = decay[None] ** np.arange(n).reshape((n,) + (1,) * decay.ndim)  # decay^i, i = 0..n-1
-        gap = st.wheel - target
-        mean_wheel = target + gap * (powers * mean_frac)
+        lag = self._lag_factors(h)
         if not self._odom_diverged and np.any(self.slip):
             self._odom_diverged = True  # from now on the encoders and the ground disagree
-        v, w = body_velocity(mean_wheel, p, self.slip)
-        pose = _wrap(integrate_arcs(st.pose, v, w, h))
-        if self._odom_diverged:
-            v_enc, w_enc = body_velocity(mean_wheel, p)
-            st.odom = _wrap(integrate_arcs(st.odom, v_enc, w_enc, h))
-        else:
-            st.odom = pose.copy()
-        st.pose = pose
-        st.wheel = target + gap * (powers[-1] * decay)
+        pose, odom, wheel = st.pose, st.odom, st.wheel
+        for _ in range(p.substeps):
+            gap = wheel - target
+            new_pose = self._integrate(pose, target, gap, self.slip, h, lag)
+            odom = self._integrate(odom, target, gap, 0.0, h, lag) if self._odom_diverged else new_pose
+            pose = new_pose
+            wheel = target + gap * lag[2][..., None]
+        st.pose, st.odom, st.wheel = _wrap(pose), (_wrap(odom) if odom is not pose else pose.copy()), wheel
         return st
 
-    def _lag_factors(self, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """Per substep of ``h`` s: the wheel-speed decay ``exp(-h/tau)`` and the mean fraction of the
-        remaining gap over the substep, ``tau (1 - decay) / h`` (0 and 0 for no lag)."""
+    def _integrate(self, pose, target, gap, slip, h, lag) -> np.ndarray:
+        E, G, e_end, g_end = lag
+        v_t, w_t = body_velocity(target, self.params, slip)
+        dv, dw = body_velocity(gap, self.params, slip)  # body velocity is linear in the wheel speeds
+        t = h * _GL_NODES.reshape((3,) + (1,) * v_t.ndim)
+        theta = pose[..., 2] + w_t * t + dw * G
+        v = v_t + dv * E
+        vc, vs = v * np.cos(theta), v * np.sin(theta)
+        wq = h * _GL_WEIGHTS
+        out = np.empty(np.broadcast_shapes(pose.shape, v_t.shape + (3,)))
+        out[..., 0] = pose[..., 0] + (wq[0] * vc[0] + wq[1] * vc[1] + wq[2] * vc[2])
+        out[..., 1] = pose[..., 1] + (wq[0] * vs[0] + wq[1] * vs[1] + wq[2] * vs[2])
+        out[..., 2] = pose[..., 2] + w_t * h + dw * g_end
+        return out
+
+    def _lag_factors(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For a substep of ``h`` s: ``exp(-t/tau)`` and ``tau (1 - exp(-t/tau))`` at the quadrature
+        nodes (leading axis) and at ``t = h`` (all zero for no lag)."""
         if self._factors is None or self._factors[0] != h:
-            tau = self._tau
+            tau = self._tau[..., 0]
             lagged = tau > 0
             safe = np.where(lagged, tau, 1.0)
-            decay = np.where(lagged, np.exp(-h / safe), 0.0)
-            mean_frac = np.where(lagged, (1.0 - decay) * safe / h, 0.0)
-            self._factors = (h, decay, mean_frac)
-        return self._factors[1], self._factors[2]
+            t = h * _GL_NODES.reshape((3,) + (1,) * tau.ndim)
+            E = np.where(lagged, np.exp(-t / safe), 0.0)
+            G = np.where(lagged, safe * (1.0 - E), 0.0)
+            e_end = np.where(lagged, np.exp(-h / safe), 0.0)
+            g_end = np.where(lagged, safe * (1.0 - e_end), 0.0)
+            self._factors = (h, (E, G, e_end, g_end))
+        return self._factors[1]
 
     @property
     def velocity(self) -> np.ndarray:
