@@ -9,13 +9,16 @@ Defaults and their sources (the paper gives none of them):
   (exposure, readout, transfer, decoding), about 2 frames; detection (about 7 ms), the Wi-Fi hop
   to the robot (5-20 ms) and the OpenCR firmware's 30 Hz motor update (17 ms on average) add about
   one frame more.
-* ``noise_xy`` 0.7 mm, ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation, and
-  ``drop_probability`` 0.08: measured on the rendered camera in the loop at the reproduction's
-  placement (3.0 m above the circle, tags of 0.10 m, robots driving; ``scripts/measure_twin_noise.py``,
-  50 s, 1377 frames per robot): per-axis RMS position error 0.48-0.90 mm (std 0.33-0.56 mm plus a
-  motion-blur bias of up to 0.8 mm along the motion), yaw std 0.15-0.18 deg, and 8 % of frames
-  without a complete, accepted detection of both robots (22 px tags at 3 m). A real camera adds
-  what the renderer does not model (rolling shutter, lighting); the numbers are a lower bound.
+* ``noise_xy`` 0.7 mm and ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation:
+  measured on the rendered camera in the loop at the reproduction's placement (3.0 m above the
+  circle, 0.10 m tags, robots driving; ``scripts/measure_twin_noise.py``, 50 s, 1482 frames):
+  per-axis RMS position error 0.49-0.86 mm (std 0.41-0.76 mm plus a motion-blur bias of up to
+  0.7 mm along the motion), yaw RMS 0.16-0.19 deg (std 0.16 deg, bias up to 0.1 deg). A real
+  camera adds what the renderer does not model (rolling shutter, lighting, print quality); these
+  are a lower bound.
+* ``drop_probability`` 0.01: frames lost in transport (chosen, 1 %); the rendered pipeline missed
+  no detection beyond that in the same measurement (98.8 % of frames valid, the rest the 1 % loss
+  and the first frames of latency).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ class CameraModelParams:
     latency_frames: int = 3
     noise_xy: float | tuple[float, ...] = 0.0007
     noise_theta: float | tuple[float, ...] = 0.003
-    drop_probability: float = 0.08
+    drop_probability: float = 0.01
 
     def __post_init__(self) -> None:
         if not (isinstance(self.rate, (int, float)) and np.isfinite(self.rate) and self.rate > 0):
