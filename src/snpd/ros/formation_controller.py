@@ -1,0 +1,173 @@
+"""``formation_controller``: poses -> ``/<follower>/cmd_vel`` through :class:`snpd.formation.FormationController`.
+
+Subscribes ``/<robot>/pose`` (PoseStamped, frame ``world``) for the leader and every follower and,
+with ``controller.leader_velocity: commanded``, the leader's ``cmd_vel`` (feedforward). One control
+step per follower whenever a new follower pose pairs with a leader pose of the same camera frame.
+Publishes ``/<follower>/cmd_vel`` (``ros.cmd_vel_type``) and ``/<follower>/formation_state``
+(layout in :mod:`snpd.ros.conversions`).
+
+Safety (the TurtleBot3 keeps its last command forever): zero is published at start, when a pose is
+non-finite or jumps impossibly, when the newest pose gets older than ``ros.stale_limit``, when the
+controller raises, and on shutdown. Out-of-order and future stamps are dropped. Every rejection
+is logged with its reason, each reason at most once per ``ros.log_period``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import replace
+
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from snpd.formation import FormationController, saturate
+from snpd.ros import conversions as cv
+from snpd.ros.runtime import SnpdNode, flush_wait, run_node
+from snpd.ros.safety import PoseGate, is_stale
+from snpd.ros.settings import Settings
+
+__all__ = ["FormationControllerNode", "main"]
+
+
+def _controller_for(settings: Settings, j: int) -> FormationController:
+    c = settings.scenario.controller
+    ref = np.atleast_2d(np.asarray(c.reference, dtype=float))
+    return FormationController(replace(c, reference=tuple(ref[j if ref.shape[0] > 1 else 0])))
+
+
+class FormationControllerNode(SnpdNode):
+    def __init__(self) -> None:
+        super().__init__("formation_controller")
+        r = self.settings.ros
+        self.leader, self.followers = r.leader, list(r.followers)
+        self.controllers = [_controller_for(self.settings, j) for j in range(len(self.followers))]
+        self.gates = {n: PoseGate(n, r.max_speed, r.jump_tolerance, r.max_future) for n in r.robots}
+        self.last_step_stamp = {f: -math.inf for f in self.followers}
+        self.stopped = {f: True for f in self.followers}
+        self.last_zero = {f: -math.inf for f in self.followers}
+        self.leader_cmd: np.ndarray | None = None
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        tw = cv.twist_type(r.cmd_vel_type)
+        self.cmd_pub = {f: self.create_publisher(tw, f"/{f}/cmd_vel", qos) for f in self.followers}
+        self.state_pub = {f: self.create_publisher(cv.Float64MultiArray, f"/{f}/formation_state", qos) for f in self.followers}
+        for n in r.robots:
+            self.create_subscription(cv.PoseStamped, f"/{n}/pose", lambda m, n=n: self._on_pose(n, m), qos)
+        if self.settings.scenario.controller.leader_velocity == "commanded":
+            self.create_subscription(tw, f"/{self.leader}/cmd_vel", self._on_leader_cmd, qos)
+        self.create_timer(1.0 / r.watchdog_rate, self._watchdog)
+        for f in self.followers:
+            self._zero(f, "start: no pose yet", log=False)
+        self.get_logger().info(
+            f"controlling {self.followers} behind {self.leader}: {r.cmd_vel_type} on /<follower>/cmd_vel, "
+            f"stale limit {r.stale_limit} s, feedforward {self.settings.scenario.controller.leader_velocity}"
+        )
+
+    # --- inputs ---------------------------------------------------------------------------------
+
+    def _on_leader_cmd(self, msg) -> None:
+        v = cv.twist_from_msg(msg)
+        if not np.all(np.isfinite(v)):
+            self.warn("leader_cmd", f"leader cmd_vel non-finite {v.tolist()}: ignored")
+            return
+        self.leader_cmd = v
+
+    def _on_pose(self, robot: str, msg) -> None:
+        pose, stamp = cv.pose_from_msg(msg)
+        if msg.header.frame_id not in ("world", ""):
+            self.warn(f"frame:{robot}", f"{robot}: pose in frame {msg.header.frame_id!r}, expected 'world': ignored")
+            return
+        verdict = self.gates[robot].check(pose, stamp, self.now_s())
+        if not verdict.ok:
+            self.warn(f"{verdict.reason}:{robot}", f"rejected pose: {verdict.detail}")
+            if verdict.unsafe:
+                for f in (self.followers if robot == self.leader else [robot]):
+                    self._zero(f, f"bad pose of {robot} ({verdict.reason})")
+            return
+        for f in (self.followers if robot == self.leader else [robot]):
+            self._try_step(f)
+
+    # --- control ----------------------------------------------------------------------------------
+
+    def _try_step(self, f: str) -> None:
+        lg, fg = self.gates[self.leader], self.gates[f]
+        if lg.stamp is None or fg.stamp is None or fg.stamp <= self.last_step_stamp[f]:
+            return
+        tol = self.settings.ros.pair_tolerance or 0.5 / self.settings.scenario.camera.rate
+        if abs(lg.stamp - fg.stamp) > tol:
+            return
+        j = self.followers.index(f)
+        s = self.settings
+        lv = self.leader_cmd
+        if s.scenario.controller.leader_velocity == "commanded" and lv is None:
+            self.warn("no_leader_cmd", f"no {self.leader}/cmd_vel received yet: feedforward (0, 0)")
+            lv = np.zeros(2)
+        stamp = fg.stamp
+        try:
+            out = self.controllers[j].step(lg.pose, fg.pose, lv, stamp)
+        except (ValueError, FloatingPointError) as exc:
+            self._zero(f, f"controller rejected the input: {exc}")
+            return
+        lim = s.scenario.controller.limits
+        v, w, sat = saturate(out.v, out.w, lim.v_max, lim.w_max)  # current limits, always
+        self.last_step_stamp[f] = stamp
+        now = self.now_s()
+        self._publish_cmd(f, float(v), float(w), now)
+        self.stopped[f] = False
+        c = self.controllers[j]
+        Px, Py = c.neuron_x.P, c.neuron_y.P
+        self.state_pub[f].publish(cv.state_msg({
+            "t": now, "stamp": stamp, "valid": 1.0,
+            "leader_x": lg.pose[0], "leader_y": lg.pose[1], "leader_theta": lg.pose[2],
+            "follower_x": fg.pose[0], "follower_y": fg.pose[1], "follower_theta": fg.pose[2],
+            "leader_v": out.leader_velocity[0], "leader_w": out.leader_velocity[1],
+            "e_x": out.e_x, "e_y": out.e_y,
+            "w1_x": c.neuron_x.w[0], "w2_x": c.neuron_x.w[1], "w1_y": c.neuron_y.w[0], "w2_y": c.neuron_y.w[1],
+            "P11_x": Px[0, 0], "P12_x": Px[0, 1], "P22_x": Px[1, 1], "P11_y": Py[0, 0], "P12_y": Py[0, 1], "P22_y": Py[1, 1],
+            "u_x": out.u_x, "u_y": out.u_y, "v_raw": out.v_raw, "w_raw": out.w_raw, "v": v, "w": w,
+            "saturated": float(bool(sat) or bool(out.saturated)),
+        }))
+
+    def _publish_cmd(self, f: str, v: float, w: float, now: float) -> None:
+        self.cmd_pub[f].publish(cv.make_twist(self.settings.ros.cmd_vel_type, v, w, now, f"{f}/base_footprint"))
+
+    def _zero(self, f: str, reason: str, log: bool = True) -> None:
+        now = self.now_s()
+        if log:
+            self.warn(f"zero:{f}:{reason.split(':')[0]}", f"{f}: commanding zero velocity: {reason}")
+        self._publish_cmd(f, 0.0, 0.0, now)
+        self.state_pub[f].publish(cv.state_msg({"t": now, "valid": 0.0, "v": 0.0, "w": 0.0, "saturated": 0.0}))
+        self.stopped[f] = True
+        self.last_zero[f] = now
+
+    def _watchdog(self) -> None:
+        r = self.settings.ros
+        now = self.now_s()
+        period = 1.0 / r.watchdog_rate
+        for f in self.followers:
+            lg, fg = self.gates[self.leader], self.gates[f]
+            newest = None if lg.stamp is None or fg.stamp is None else min(lg.stamp, fg.stamp)
+            if not is_stale(newest, now, r.stale_limit, period):
+                continue
+            if not self.stopped[f]:
+                age = math.inf if newest is None else now - newest
+                self._zero(f, f"stale pose: newest is {age:.3f} s old (stale limit {r.stale_limit} s)")
+            elif now - self.last_zero[f] >= 0.2:  # keep repeating zero at 5 Hz while stale
+                self._publish_cmd(f, 0.0, 0.0, now)
+                self.last_zero[f] = now
+
+    def on_shutdown(self) -> None:
+        for _ in range(3):
+            for f in self.followers:
+                self._publish_cmd(f, 0.0, 0.0, self.now_s())
+            flush_wait(0.02)
+        self.get_logger().info("shutdown: zero velocity sent to " + ", ".join(self.followers))
+        flush_wait(0.25)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(FormationControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""``localizer``: ``/camera/image_raw`` + ``/camera/camera_info`` -> ``/<robot>/pose``.
+
+The image work is a plug-in, ``ros.locator = "package.module:make_locate"``, called as
+``make_locate(scenario, robots)`` and returning ``locate(image, intrinsics) -> {robot: (x, y, theta)}``
+(``image``: ``(h, w)`` mono or ``(h, w, 3)`` RGB uint8; ``intrinsics``: :class:`snpd.ros.images.Intrinsics`).
+This node only checks and converts: wrong encoding or size, empty images, missing or invalid
+camera_info (zero focal length), a failing or non-finite ``locate`` — each is logged (rate-limited)
+and produces no pose, so the controller's stale limit stops the robots. Poses are published in frame
+``world`` with the image's stamp.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from snpd.ros import conversions as cv
+from snpd.ros.images import BadInput, Intrinsics
+from snpd.ros.runtime import SnpdNode, load_factory, run_node
+
+__all__ = ["LocalizerNode", "main"]
+
+
+class LocalizerNode(SnpdNode):
+    def __init__(self) -> None:
+        super().__init__("localizer")
+        r = self.settings.ros
+        self.names = list(r.robots)
+        self.locate = load_factory(r.locator, "locator")(self.settings.scenario, tuple(self.names))
+        self.intrinsics: Intrinsics | None = None
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
+        self.create_subscription(cv.CameraInfo, "/camera/camera_info", self._on_info, qos)
+        self.create_subscription(cv.Image, "/camera/image_raw", self._on_image, qos_profile_sensor_data)
+        self.published = 0
+        self.get_logger().info(f"localizer: robots {self.names}, locator {r.locator}")
+
+    def _on_info(self, msg) -> None:
+        try:
+            self.intrinsics = cv.intrinsics_from_msg(msg)
+        except BadInput as exc:
+            self.intrinsics = None
+            self.warn(f"info:{exc.key}", f"rejected camera_info: {exc}")
+
+    def _on_image(self, msg) -> None:
+        if self.intrinsics is None:
+            self.warn("no_info", "image dropped: no valid camera_info received yet")
+            return
+        try:
+            img = cv.image_from_msg(msg, self.intrinsics)
+        except BadInput as exc:
+            self.warn(f"image:{exc.key}", f"rejected image: {exc}")
+            return
+        try:
+            found = self.locate(img, self.intrinsics)
+        except Exception as exc:  # noqa: BLE001 - a plug-in failure must not kill the node
+            self.warn("locate_error", f"locate failed: {exc!r}")
+            return
+        stamp = cv.stamp_to_sec(msg.header.stamp)
+        for name, pose in (found or {}).items():
+            if name not in self.pose_pub:
+                self.warn(f"unknown:{name}", f"locate returned unknown robot {name!r}: ignored")
+                continue
+            p = np.asarray(pose, dtype=float)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                self.warn(f"nonfinite:{name}", f"locate returned a bad pose for {name}: {p.tolist()}: not published")
+                continue
+            self.pose_pub[name].publish(cv.pose_to_msg(p, stamp))
+            self.published += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(LocalizerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Input checks at the edge of the controller, and rate-limited logging. No rclpy import.
+
+:class:`PoseGate` decides whether a measured pose may reach the controller (finite, stamped after
+the last accepted one, not in the future, no impossible jump); :func:`is_stale` is the watchdog's
+test; :class:`RateLimitedLog` logs each distinct reason at most once per period, counting the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["RateLimitedLog", "PoseGate", "Verdict", "is_stale"]
+
+
+class RateLimitedLog:
+    """``log(key, message)`` calls ``sink(message)`` at most once per ``period`` seconds per key;
+    the next message that gets through says how many were suppressed meanwhile."""
+
+    def __init__(self, sink: Callable[[str], None], period: float = 1.0, clock: Callable[[], float] | None = None) -> None:
+        import time
+
+        self.sink = sink
+        self.period = period
+        self.clock = clock or time.monotonic
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, message: str) -> bool:
+        now = self.clock()
+        last = self._last.get(key)
+        if last is not None and now - last < self.period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return False
+        n = self._suppressed.pop(key, 0)
+        self._last[key] = now
+        self.sink(message + (f" ({n} more like this suppressed)" if n else ""))
+        return True
+
+
+@dataclass(frozen=True)
+class Verdict:
+    ok: bool
+    reason: str = ""  # short key, e.g. "non_finite"
+    detail: str = ""  # the message to log
+
+    @property
+    def unsafe(self) -> bool:
+        """True when the input suggests the measurement is broken (the command must go to zero),
+        not merely late or duplicated."""
+        return not self.ok and self.reason in ("non_finite", "jump")
+
+
+class PoseGate:
+    """Accepts or rejects the poses of one robot, in arrival order."""
+
+    def __init__(self, name: str, max_speed: float, jump_tolerance: float, max_future: float) -> None:
+        self.name = name
+        self.max_speed = max_speed
+        self.jump_tolerance = jump_tolerance
+        self.max_future = max_future
+        self.pose: np.ndarray | None = None
+        self.stamp: float | None = None
+
+    def check(self, pose, stamp: float, now: float) -> Verdict:
+        """Check ``pose`` = (x, y, theta) stamped ``stamp`` (s) received at ``now`` (s); on
+        acceptance it becomes the reference for the next one."""
+        p = np.asarray(pose, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)) or not math.isfinite(stamp):
+            return Verdict(False, "non_finite", f"{self.name}: non-finite pose {p.tolist()} at stamp {stamp}")
+        if stamp > now + self.max_future:
+            return Verdict(False, "future", f"{self.name}: stamp {stamp - now:+.3f} s in the future (> {self.max_future} s): clocks not synchronised?")
+        if self.stamp is not None and stamp <= self.stamp:
+            return Verdict(False, "out_of_order", f"{self.name}: stamp {stamp:.6f} not after the last accepted {self.stamp:.6f} (out of order or duplicate)")
+        if self.pose is not None and self.stamp is not None:
+            dt = stamp - self.stamp
+            dist = float(np.hypot(p[0] - self.pose[0], p[1] - self.pose[1]))
+            allowed = self.max_speed * dt + self.jump_tolerance
+            if dist > allowed:
+                return Verdict(False, "jump", f"{self.name}: pose jumped {dist:.3f} m in {dt:.3f} s (allowed {allowed:.3f} m)")
+        self.pose, self.stamp = p, stamp
+        return Verdict(True)
+
+
+def is_stale(newest_stamp: float | None, now: float, stale_limit: float, check_period: float) -> bool:
+    """The watchdog's test: stale when the newest pose will be older than ``stale_limit`` before the
+    next check, so the zero command goes out within ``stale_limit`` of that pose's stamp."""
+    if newest_stamp is None:
+        return True
+    return now + check_period - newest_stamp >= stale_limit

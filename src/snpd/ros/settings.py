@@ -1,0 +1,230 @@
+"""The ``ros:`` section of the config file, and config <-> ROS parameters. No rclpy import.
+
+One YAML file configures the CLI and every node: the scenario keys (validated by
+:func:`snpd.config.scenario_from_dict`) plus a ``ros:`` mapping validated here by
+:func:`ros_params_from_dict`. Every node declares each scalar or flat-list leaf of both as a ROS
+parameter with a dotted name (``controller.limits.v_max``, ``ros.stale_limit``), so any of them can be
+overridden with ``--ros-args -p name:=value``; nested lists (``P0``, ``Q``, several followers'
+``follower_initial``) are set in the file only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict, scenario_to_dict
+from snpd.experiment import Scenario
+
+__all__ = [
+    "RosParams",
+    "Settings",
+    "ros_params_from_dict",
+    "split_config",
+    "load_settings",
+    "settings_from_dict",
+    "flatten",
+    "unflatten",
+    "CMD_VEL_TYPES",
+]
+
+CMD_VEL_TYPES = ("TwistStamped", "Twist")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class RosParams:
+    """Parameters of the ROS graph (the ``ros:`` section). Defaults and their reasons:
+
+    * ``leader`` ``tb3_0``, ``followers`` ``[tb3_1]``: the namespaces of the robots (TurtleBot3's
+      multi-robot convention); follower ``j`` uses ``follower_initial[j]`` and ``controller.reference[j]``.
+    * ``cmd_vel_type`` ``TwistStamped``: what TurtleBot3 takes on Jazzy; ``Twist`` for Humble (a wrong
+      type is silently ignored by the robot).
+    * ``stale_limit`` 0.5 s (the issue): the controller commands zero when its newest pose is older.
+    * ``max_speed`` 1.0 m/s, ``jump_tolerance`` 0.05 m: chosen. A pose that moved further than
+      ``max_speed * dt + jump_tolerance`` since the last accepted one is an impossible jump (the
+      Waffle Pi's top speed is 0.26 m/s; the tolerance covers measurement noise and misdetections).
+    * ``max_future`` 0.1 s: chosen; stamps further in the future mean unsynchronised clocks.
+    * ``pair_tolerance`` 0 (= half a camera period): leader and follower poses are paired when their
+      stamps differ by at most this.
+    * ``watchdog_rate`` 50 Hz: chosen; the stale check runs this often and fires one period early,
+      so a zero command goes out no later than ``stale_limit`` after the newest pose's stamp.
+    * ``physics_rate`` 200 Hz, ``odom_rate`` 30 Hz (the TurtleBot3 node's odometry rate is 30 Hz):
+      the twin. ``leader_rate`` 30 Hz: how often the leader driver publishes its path command.
+    * ``log_period`` 1.0 s: each distinct rejection reason is logged at most this often.
+    * ``locator``, ``renderer``: ``module:function`` factories of the render-camera mode (see
+      docs/ros.md); empty = not available yet.
+    * ``record_exclude``: topics the recorder skips.
+    """
+
+    leader: str = "tb3_0"
+    followers: tuple[str, ...] = ("tb3_1",)
+    cmd_vel_type: str = "TwistStamped"
+    stale_limit: float = 0.5
+    max_speed: float = 1.0
+    jump_tolerance: float = 0.05
+    max_future: float = 0.1
+    pair_tolerance: float = 0.0
+    watchdog_rate: float = 50.0
+    physics_rate: float = 200.0
+    odom_rate: float = 30.0
+    leader_rate: float = 30.0
+    log_period: float = 1.0
+    locator: str = ""
+    renderer: str = ""
+    record_exclude: tuple[str, ...] = ("/rosout", "/parameter_events")
+
+    @property
+    def robots(self) -> tuple[str, ...]:
+        return (self.leader, *self.followers)
+
+
+def _number(name: str, v: Any, minimum: float, strict: bool = True) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(name, v, "must be a number")
+    f = float(v)
+    if not math.isfinite(f) or (f <= minimum if strict else f < minimum):
+        raise ConfigError(name, v, f"must be a finite number {'>' if strict else '>='} {minimum:g}")
+    return f
+
+
+def _namespace(name: str, v: Any) -> str:
+    if not isinstance(v, str) or not _NAME.match(v.strip("/")):
+        raise ConfigError(name, v, "must be a ROS name: a letter, then letters, digits or '_' (e.g. tb3_1)")
+    return v.strip("/")
+
+
+def ros_params_from_dict(data: dict[str, Any] | None) -> RosParams:
+    """Validate the ``ros:`` mapping (defaults for missing keys). Raises :class:`ConfigError` naming the key."""
+    data = dict(data or {})
+    names = [f.name for f in dataclasses.fields(RosParams)]
+    out: dict[str, Any] = {}
+    for key, v in data.items():
+        path = f"ros.{key}"
+        if key not in names:
+            raise ConfigError(path, v, f"unknown key; known keys: {', '.join(names)}")
+        if key == "leader":
+            out[key] = _namespace(path, v)
+        elif key == "followers":
+            if isinstance(v, str):
+                v = [v]
+            if not isinstance(v, (list, tuple)) or not v:
+                raise ConfigError(path, v, "must be a non-empty list of namespaces")
+            out[key] = tuple(_namespace(f"{path}[{i}]", x) for i, x in enumerate(v))
+        elif key == "cmd_vel_type":
+            if v not in CMD_VEL_TYPES:
+                raise ConfigError(path, v, f"must be one of {', '.join(CMD_VEL_TYPES)} (TwistStamped on Jazzy, Twist on Humble)")
+            out[key] = v
+        elif key in ("stale_limit", "max_speed", "watchdog_rate", "physics_rate", "odom_rate", "leader_rate", "log_period"):
+            out[key] = _number(path, v, 0.0)
+        elif key in ("jump_tolerance", "max_future", "pair_tolerance"):
+            out[key] = _number(path, v, 0.0, strict=False)
+        elif key in ("locator", "renderer"):
+            if not isinstance(v, str) or (v and ":" not in v):
+                raise ConfigError(path, v, "must be 'package.module:function' or empty")
+            out[key] = v
+        elif key == "record_exclude":
+            if isinstance(v, str):
+                v = [v] if v else []
+            if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+                raise ConfigError(path, v, "must be a list of topic names")
+            out[key] = tuple(v)
+    p = RosParams(**out)
+    if p.leader in p.followers:
+        raise ConfigError("ros.followers", list(p.followers), f"must not contain the leader {p.leader!r}")
+    if len(set(p.followers)) != len(p.followers):
+        raise ConfigError("ros.followers", list(p.followers), "must not repeat a namespace")
+    return p
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything a node needs: the validated scenario, the ROS parameters, and the plain mapping
+    they came from (``raw``, with the ``ros`` section) for logging and recording."""
+
+    scenario: Scenario
+    ros: RosParams
+    raw: dict[str, Any] = field(default_factory=dict)
+    base_dir: Path | None = None
+
+    def check_followers(self) -> None:
+        """The number of follower start poses and references must match ``ros.followers``."""
+        import numpy as np
+
+        n = len(self.ros.followers)
+        fi = np.asarray(self.scenario.follower_initial, dtype=float)
+        if not ((fi.ndim == 1 and n == 1) or (fi.ndim == 2 and fi.shape[0] == n)):
+            raise ConfigError("follower_initial", self.scenario.follower_initial, f"needs one (x, y, theta) per follower ({n})")
+        ref = np.atleast_2d(np.asarray(self.scenario.controller.reference, dtype=float))
+        if ref.shape[0] not in (1, n):
+            raise ConfigError("controller.reference", self.scenario.controller.reference, f"needs one (x*, y*) or one per follower ({n})")
+
+
+def split_config(data: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(scenario mapping, ros mapping)`` from a config mapping."""
+    data = dict(data or {})
+    ros = data.pop("ros", None) or {}
+    if not isinstance(ros, dict):
+        raise ConfigError("ros", ros, "must be a mapping of ROS parameters")
+    return data, ros
+
+
+def settings_from_dict(data: dict[str, Any] | None, base_dir: Path | None = None) -> Settings:
+    scen, ros = split_config(data or {})
+    s = Settings(scenario_from_dict(scen), ros_params_from_dict(ros), dict(data or {}), base_dir)
+    s.check_followers()
+    return s
+
+
+def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Settings:
+    """Read the YAML file (may be empty / None), apply ``overrides`` (nested), validate everything."""
+    data = read_config_file(path) if path else {}
+    data = merge(data, overrides or {})
+    return settings_from_dict(data, Path(path).parent if path else None)
+
+
+def resolved_dict(s: Settings) -> dict[str, Any]:
+    """The fully resolved configuration (scenario defaults filled in, plus the ``ros`` section)."""
+    out = scenario_to_dict(s.scenario)
+    ros = {f.name: getattr(s.ros, f.name) for f in dataclasses.fields(RosParams)}
+    out["ros"] = {k: list(v) if isinstance(v, tuple) else v for k, v in ros.items()}
+    return out
+
+
+# --- config <-> flat ROS parameters ------------------------------------------------------------
+
+
+def _is_flat_param(v: Any) -> bool:
+    if isinstance(v, (bool, int, float, str)):
+        return True
+    if isinstance(v, (list, tuple)) and v:
+        kinds = {type(x) for x in v}
+        return kinds <= {int, float} or kinds == {str} or kinds == {bool}
+    return False
+
+
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Dotted names -> values for every leaf a ROS parameter can hold (scalars, flat lists)."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, name + "."))
+        elif _is_flat_param(v):
+            out[name] = [float(x) for x in v] if isinstance(v, (list, tuple)) and not isinstance(v[0], (str, bool)) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def unflatten(flat: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, v in flat.items():
+        parts = name.split(".")
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = v
+    return out

@@ -1,0 +1,128 @@
+"""``twin``: the digital twin as a node — simulated TurtleBot3s obeying ``/<robot>/cmd_vel``.
+
+Physics at ``ros.physics_rate`` in fixed steps, locked to the ROS clock; each robot is a
+:class:`snpd.sim.turtlebot3.TurtleBot3` (firmware quantization and limits, wheel lag, encoder
+odometry). Like the real robot it has no command timeout. Publishes per robot:
+
+* ``/<robot>/odom`` (nav_msgs/Odometry from the wheel encoders) at ``ros.odom_rate``;
+* ``/<robot>/ground_truth`` (PoseStamped, frame ``world``) every camera frame, stamped at exposure;
+* camera, by ``camera_kind``: ``model`` — ``/<robot>/pose`` straight from
+  :class:`snpd.sim.camera_model.ModelCamera` (noise, ``latency_frames`` delay, dropped frames),
+  stamped with the exposure time, standing in for camera + localizer; ``render`` —
+  ``/camera/image_raw`` + ``/camera/camera_info`` from the ``ros.renderer`` plug-in
+  ``make_render(scenario, robots) -> (render(poses (n, 3)) -> image array, Intrinsics)``, for the
+  ``localizer`` node to turn into poses.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import deque
+
+import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from snpd.formation import world_pose
+from snpd.ros import conversions as cv
+from snpd.ros.runtime import SnpdNode, load_factory, run_node
+from snpd.sim.camera_model import ModelCamera
+from snpd.sim.paths import make_path
+from snpd.sim.turtlebot3 import TurtleBot3, body_velocity
+
+__all__ = ["TwinNode", "initial_poses", "main"]
+
+
+def initial_poses(settings) -> np.ndarray:
+    """World start poses ``(1 + n_followers, 3)``: the leader at its path's start, followers at
+    ``follower_initial`` (leader frame) — the same placement as :func:`snpd.experiment.run_scenario`."""
+    s = settings.scenario
+    lead = np.asarray(make_path(s.path, settings.base_dir).initial_pose, dtype=float)
+    rel = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
+    return np.concatenate([lead[None], world_pose(lead, rel)], axis=0)
+
+
+class TwinNode(SnpdNode):
+    def __init__(self) -> None:
+        super().__init__("twin")
+        s, r = self.settings.scenario, self.settings.ros
+        self.names = list(r.robots)
+        poses = initial_poses(self.settings)
+        self.robots = {n: TurtleBot3(p, s.robot) for n, p in zip(self.names, poses)}
+        self.dt = 1.0 / r.physics_rate
+        self.sim_time = self.now_s()
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        tw = cv.twist_type(r.cmd_vel_type)
+        for n in self.names:
+            self.create_subscription(tw, f"/{n}/cmd_vel", lambda m, n=n: self._on_cmd(n, m), qos)
+        self.odom_pub = {n: self.create_publisher(cv.Odometry, f"/{n}/odom", qos) for n in self.names}
+        self.truth_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/ground_truth", qos) for n in self.names}
+        self.camera_kind = s.camera_kind
+        if self.camera_kind == "model":
+            self.camera = ModelCamera(s.camera, np.random.default_rng(s.seed))
+            self.exposures: deque[float] = deque()
+            self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
+        else:
+            self.render, self.intrinsics = load_factory(r.renderer, "renderer")(s, tuple(self.names))
+            self.image_pub = self.create_publisher(cv.Image, "/camera/image_raw", qos_profile_sensor_data)
+            self.info_pub = self.create_publisher(cv.CameraInfo, "/camera/camera_info", qos)
+        self.create_timer(self.dt, self._physics)
+        self.create_timer(1.0 / s.camera.rate, self._camera)
+        self.create_timer(1.0 / r.odom_rate, self._odom)
+        self.get_logger().info(f"twin: robots {self.names}, physics {r.physics_rate:g} Hz, camera '{self.camera_kind}' {s.camera.rate:g} Hz")
+
+    def _on_cmd(self, robot: str, msg) -> None:
+        v, w = cv.twist_from_msg(msg)
+        if not (np.isfinite(v) and np.isfinite(w)):
+            self.warn(f"cmd:{robot}", f"{robot}: non-finite cmd_vel ({v}, {w}) ignored (the firmware would reject it)")
+            return
+        self.robots[robot].command(v, w)
+
+    def _physics(self) -> None:
+        now = self.now_s()
+        n = 0
+        while self.sim_time + self.dt <= now and n < 1000:
+            for robot in self.robots.values():
+                robot.advance(self.dt)
+            self.sim_time += self.dt
+            n += 1
+        if self.sim_time + self.dt <= now:  # more than 5 s behind: the host is overloaded; jump
+            self.warn("physics_lag", f"physics fell {now - self.sim_time:.2f} s behind the clock; skipping ahead")
+            self.sim_time = now
+
+    def true_poses(self) -> np.ndarray:
+        return np.stack([self.robots[n].state.pose for n in self.names])
+
+    def _camera(self) -> None:
+        self._physics()
+        now = self.now_s()
+        true = self.true_poses()
+        for n, p in zip(self.names, true):
+            self.truth_pub[n].publish(cv.pose_to_msg(p, now))
+        if self.camera_kind == "model":
+            meas, valid = self.camera.frame(true)
+            self.exposures.append(now)
+            if len(self.exposures) <= self.settings.scenario.camera.latency_frames:
+                return
+            stamp = self.exposures.popleft()
+            if bool(valid):
+                for n, p in zip(self.names, meas):
+                    self.pose_pub[n].publish(cv.pose_to_msg(p, stamp))
+        else:
+            img = self.render(true)
+            self.info_pub.publish(cv.camera_info_msg(self.intrinsics, now))
+            self.image_pub.publish(cv.image_msg(img, now))
+
+    def _odom(self) -> None:
+        now = self.now_s()
+        for n in self.names:
+            r = self.robots[n]
+            v, w = body_velocity(r.state.wheel, r.params)  # encoders: no slip
+            self.odom_pub[n].publish(cv.odometry_msg(r.state.odom, (float(v), float(w)), now, n))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(TwinNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
