@@ -1,0 +1,71 @@
+"""The ``snpd ros ...`` and ``snpd analyze`` subcommands (hooked into ``snpd.cli`` by ``register``).
+
+``python -m snpd.cli_ros ros bringup --twin`` works on its own too. Nothing here imports rclpy: the
+nodes run in their own processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from snpd.errors import ParameterError
+
+__all__ = ["register", "main"]
+
+
+def _cmd_bringup(args: argparse.Namespace) -> int:
+    from snpd.ros.bringup import bringup
+
+    return bringup(args.config, args.twin, args.record, args.duration, not args.no_localizer, args.log_dir)
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from snpd.ros.analyze import analyze
+
+    s = analyze(args.bag, args.out, args.config)
+    lat = s["recording"]["latency"]
+    print(f"snpd analyze: {args.bag} -> {args.out}: final error {s['final_error_m']:.4f} m ({s['error_source']}), "
+          f"RMS last 10 s {s['rms_error_m']['last_10s']:.4f} m"
+          + (f", pose->cmd_vel latency median {1e3 * lat['median_s']:.1f} ms, p99 {1e3 * lat['p99_s']:.1f} ms" if lat.get("samples") else ""))
+    print(f"wrote fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json, timeseries.csv")
+    return 0
+
+
+def register(subparsers) -> None:  # noqa: ANN001 - argparse's private subparsers action
+    ros = subparsers.add_parser("ros", help="run the ROS 2 graph (real TurtleBot3s or the twin)",
+                                description="ROS 2 Jazzy nodes of snpd; needs the 'ros' extra (pip install 'snpd[ros]').")
+    rsub = ros.add_subparsers(dest="ros_command", required=True, metavar="ROS_COMMAND")
+    b = rsub.add_parser("bringup", help="start the graph as separate processes",
+                        description="Start the formation controller and the leader driver (and the localizer for real "
+                        "robots); with --twin also the digital twin, all on this machine. Stops when the leader's path "
+                        "ends (duration), or on Ctrl-C; the controller and the leader driver then send zero velocity.")
+    b.add_argument("--twin", action="store_true", help="simulate the robots (and camera) with the digital twin")
+    b.add_argument("--config", help="YAML file: scenario keys plus a 'ros:' section (see docs/ros.md)")
+    b.add_argument("--record", metavar="BAG", help="record all topics to this new MCAP rosbag2 folder")
+    b.add_argument("--duration", type=float, help="seconds the leader drives its path (default: the config's duration)")
+    b.add_argument("--no-localizer", action="store_true", help="real robots: poses come from another source, start no localizer")
+    b.add_argument("--log-dir", help="write each node's output to DIR/<node>.log instead of the terminal")
+    b.set_defaults(func=_cmd_bringup)
+    a = subparsers.add_parser("analyze", help="turn a recording into the figures and summary.json of 'snpd reproduce'",
+                              description="Read an MCAP rosbag2 recorded by 'snpd ros bringup --record' (twin or real "
+                              "robots) and write fig5-7, summary.json and timeseries.csv.")
+    a.add_argument("bag", metavar="BAG", help="the recording (folder)")
+    a.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    a.add_argument("--config", help="config of the run (default: the snpd_config.yaml stored in the bag)")
+    a.set_defaults(func=_cmd_analyze)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="snpd")
+    register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ParameterError as exc:
+        print(f"snpd {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

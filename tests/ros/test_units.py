@@ -1,0 +1,126 @@
+"""Conversion and validation logic of snpd.ros, without a running graph."""
+
+import math
+
+import numpy as np
+import pytest
+
+from snpd.config import ConfigError
+from snpd.ros.images import BadInput, image_array, intrinsics_from_fields
+from snpd.ros.safety import PoseGate, RateLimitedLog, is_stale
+from snpd.ros.settings import flatten, ros_params_from_dict, settings_from_dict, unflatten
+
+
+def test_ros_section_defaults_and_rejections():
+    p = ros_params_from_dict({})
+    assert p.leader == "tb3_0" and p.followers == ("tb3_1",) and p.cmd_vel_type == "TwistStamped"
+    assert p.stale_limit == 0.5
+    assert ros_params_from_dict({"followers": ["/tb3_1", "tb3_2"]}).followers == ("tb3_1", "tb3_2")
+    for bad, key in [({"stale_limit": -1}, "ros.stale_limit"), ({"cmd_vel_type": "TwistMsg"}, "ros.cmd_vel_type"),
+                     ({"followers": ["tb3_0"]}, "ros.followers"), ({"leader": "3bad"}, "ros.leader"),
+                     ({"nope": 1}, "ros.nope"), ({"stale_limit": True}, "ros.stale_limit"),
+                     ({"locator": "no_colon"}, "ros.locator")]:
+        with pytest.raises(ConfigError) as e:
+            ros_params_from_dict(bad)
+        assert e.value.name == key
+
+
+def test_settings_split_and_follower_count():
+    s = settings_from_dict({"duration": 5, "ros": {"stale_limit": 0.3}})
+    assert s.scenario.duration == 5 and s.ros.stale_limit == 0.3
+    with pytest.raises(ConfigError, match="per follower"):
+        settings_from_dict({"ros": {"followers": ["tb3_1", "tb3_2"]}})
+    s2 = settings_from_dict({"ros": {"followers": ["tb3_1", "tb3_2"]}, "follower_initial": [[-0.9, 0.2, 0], [-0.9, -0.6, 0]]})
+    assert len(s2.ros.followers) == 2
+    with pytest.raises(ConfigError):
+        settings_from_dict({"controller": {"limits": {"v_max": 0}}})
+
+
+def test_flatten_round_trip():
+    d = {"a": {"b": 1.0, "c": [1, 2]}, "s": "x", "m": [[1, 2], [3, 4]]}
+    f = flatten(d)
+    assert f == {"a.b": 1.0, "a.c": [1.0, 2.0], "s": "x"}  # nested lists are file-only
+    assert unflatten(f) == {"a": {"b": 1.0, "c": [1.0, 2.0]}, "s": "x"}
+
+
+def test_pose_gate():
+    g = PoseGate("tb3_1", max_speed=1.0, jump_tolerance=0.05, max_future=0.1)
+    assert g.check((0, 0, 0), 10.0, 10.0).ok
+    v = g.check((math.nan, 0, 0), 10.1, 10.1)
+    assert not v.ok and v.reason == "non_finite" and v.unsafe
+    v = g.check((0.01, 0, 0), 10.0, 10.1)
+    assert not v.ok and v.reason == "out_of_order" and not v.unsafe
+    v = g.check((1.0, 0, 0), 10.1, 10.1)
+    assert not v.ok and v.reason == "jump" and v.unsafe
+    v = g.check((0.0, 0, 0), 11.0, 10.1)
+    assert not v.ok and v.reason == "future"
+    assert g.check((0.05, 0, 0), 10.1, 10.1).ok and g.stamp == 10.1
+    assert g.check((1.0, 0, 0), 11.1, 11.1).ok  # 0.95 m in 1 s is possible at 1 m/s
+
+
+def test_is_stale_fires_one_period_early():
+    assert is_stale(None, 5.0, 0.5, 0.02)
+    assert not is_stale(10.0, 10.47, 0.5, 0.02)
+    assert is_stale(10.0, 10.48, 0.5, 0.02)
+
+
+def test_rate_limited_log():
+    t = [0.0]
+    out = []
+    log = RateLimitedLog(out.append, 1.0, clock=lambda: t[0])
+    assert log("a", "first")
+    assert not log("a", "again")
+    assert log("b", "other")
+    t[0] = 1.5
+    assert log("a", "later")
+    assert out == ["first", "other", "later (1 more like this suppressed)"]
+
+
+def test_image_array_encodings_and_rejections():
+    img = np.arange(12, dtype=np.uint8).reshape(2, 2, 3)
+    assert np.array_equal(image_array(2, 2, "rgb8", 6, img.tobytes()), img)
+    assert np.array_equal(image_array(2, 2, "bgr8", 6, img.tobytes()), img[..., ::-1])
+    padded = np.zeros((2, 4), np.uint8)
+    padded[:, :2] = [[1, 2], [3, 4]]
+    assert np.array_equal(image_array(2, 2, "mono8", 4, padded.tobytes()), [[1, 2], [3, 4]])
+    cases = [((2, 2, "rgb16", 12, bytes(24)), "encoding"), ((0, 0, "mono8", 0, b""), "empty"),
+             ((2, 2, "mono8", 2, b""), "empty"), ((2, 2, "mono8", 2, bytes(3)), "size"), ((2, 2, "rgb8", 2, bytes(4)), "size")]
+    for args, key in cases:
+        with pytest.raises(BadInput) as e:
+            image_array(*args)
+        assert e.value.key == key
+    k = intrinsics_from_fields(640, 480, [600, 0, 320, 0, 600, 240, 0, 0, 1])
+    with pytest.raises(BadInput, match="camera_info says"):
+        image_array(2, 2, "mono8", 2, bytes(4), expected=k)
+
+
+def test_intrinsics():
+    k = intrinsics_from_fields(640, 480, [623.7, 0, 320, 0, 623.7, 240, 0, 0, 1], [0.1, 0, 0, 0, 0])
+    assert k.fx == 623.7 and k.cy == 240 and k.K[0, 2] == 320
+    for args in [(640, 480, [0, 0, 320, 0, 600, 240, 0, 0, 1]), (0, 480, [600, 0, 320, 0, 600, 240, 0, 0, 1]),
+                 (640, 480, [math.nan] * 9), (640, 480, [1, 2, 3])]:
+        with pytest.raises(BadInput):
+            intrinsics_from_fields(*args)
+
+
+def test_message_conversions():
+    pytest.importorskip("rclpy")
+    from snpd.ros import conversions as cv
+
+    for th in (0.0, 1.0, -3.0, math.pi):
+        pose, stamp = cv.pose_from_msg(cv.pose_to_msg((1.0, -2.0, th), 12.25))
+        assert stamp == 12.25 and np.allclose(pose[:2], (1, -2)) and math.isclose(math.cos(pose[2] - th), 1.0)
+    m = cv.pose_to_msg((0, 0, 0), 1.0)
+    m.pose.orientation.w = 0.0
+    assert math.isnan(cv.pose_from_msg(m)[0][2])  # a zero quaternion is no heading
+    assert np.allclose(cv.twist_from_msg(cv.make_twist("Twist", 0.1, 0.2)), (0.1, 0.2))
+    ts = cv.make_twist("TwistStamped", 0.1, -0.2, 3.5)
+    assert np.allclose(cv.twist_from_msg(ts), (0.1, -0.2)) and cv.stamp_to_sec(ts.header.stamp) == 3.5
+    st = cv.state_from_msg(cv.state_msg({"e_x": 0.5, "v": 0.1}).data)
+    assert st["e_x"] == 0.5 and st["v"] == 0.1 and math.isnan(st["e_y"])
+    img = (np.arange(12, dtype=np.uint8).reshape(3, 4))
+    k = cv.intrinsics_from_msg(cv.camera_info_msg(intrinsics_from_fields(4, 3, [5, 0, 2, 0, 5, 1.5, 0, 0, 1]), 0.0))
+    assert np.array_equal(cv.image_from_msg(cv.image_msg(img, 1.0), k), img)
+    from snpd.ros.analyze import STATE_FIELDS
+
+    assert STATE_FIELDS == cv.STATE_FIELDS
