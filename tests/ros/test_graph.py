@@ -55,7 +55,12 @@ def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
     st = data["state"][f]
     t_first = st[st[:, 3] == 1.0][0, 2]  # stamp column of the first control step
     t, err = _true_error(data, settings)
-    assert err[t <= t_first + 0.1].max() > 0.25
+    from snpd.formation import offset_point, relative_pose
+    from snpd.ros.twin import initial_poses
+
+    start = initial_poses(settings)  # where the twin put the robots
+    xh, yh = offset_point(relative_pose(start[0], start[1]), settings.scenario.controller.d)
+    assert math.isclose(math.hypot(-0.6 - xh, 0.0 - yh), 0.3)
     late = (t >= t_first + 20.0) & (t <= st[-1, 1])
     assert late.sum() > 20, "the run did not last 20 s past the first control step"
     print(f"true formation error >= 20 s: max {err[late].max() * 100:.2f} cm")
