@@ -58,10 +58,10 @@ def test_pose_gate():
     assert g.check((1.0, 0, 0), 11.1, 11.1).ok  # 0.95 m in 1 s is possible at 1 m/s
 
 
-def test_is_stale_fires_one_period_early():
+def test_is_stale_fires_two_periods_early():
     assert is_stale(None, 5.0, 0.5, 0.02)
-    assert not is_stale(10.0, 10.47, 0.5, 0.02)
-    assert is_stale(10.0, 10.48, 0.5, 0.02)
+    assert not is_stale(10.0, 10.45, 0.5, 0.02)
+    assert is_stale(10.0, 10.46, 0.5, 0.02)
 
 
 def test_rate_limited_log():

@@ -86,8 +86,9 @@ class PoseGate:
 
 
 def is_stale(newest_stamp: float | None, now: float, stale_limit: float, check_period: float) -> bool:
-    """The watchdog's test: stale when the newest pose will be older than ``stale_limit`` before the
-    next check, so the zero command goes out within ``stale_limit`` of that pose's stamp."""
+    """The watchdog's test: stale when the newest pose will be older than ``stale_limit`` within the
+    next two checks (one for timer jitter), so the zero command goes out within ``stale_limit`` of
+    that pose's stamp even when a check runs late."""
     if newest_stamp is None:
         return True
-    return now + check_period - newest_stamp >= stale_limit
+    return now + 2.0 * check_period - newest_stamp >= stale_limit

@@ -51,7 +51,7 @@ class RosParams:
     * ``max_future`` 0.1 s: chosen; stamps further in the future mean unsynchronised clocks.
     * ``pair_tolerance`` 0 (= half a camera period): leader and follower poses are paired when their
       stamps differ by at most this.
-    * ``watchdog_rate`` 50 Hz: chosen; the stale check runs this often and fires one period early,
+    * ``watchdog_rate`` 50 Hz: chosen; the stale check runs this often and fires two periods early,
       so a zero command goes out no later than ``stale_limit`` after the newest pose's stamp.
     * ``physics_rate`` 200 Hz, ``odom_rate`` 30 Hz (the TurtleBot3 node's odometry rate is 30 Hz):
       the twin. ``leader_rate`` 30 Hz: how often the leader driver publishes its path command.
