@@ -42,7 +42,13 @@ def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
     graph = Graph(graph_nodes(settings, cfg, twin=True, record=bag), node_env(ros_env, local_only=True), tmp_path)
     graph.start()
     try:
-        assert graph.wait(timeout=23.0) == "timeout", "a node died"
+        ctrl_log = tmp_path / "formation_controller.log"
+        deadline = time.monotonic() + 30
+        while "controlling" not in (ctrl_log.read_text() if ctrl_log.exists() else ""):
+            assert time.monotonic() < deadline, "controller did not come up"
+            time.sleep(0.1)
+        # 20 s of formation after the controller is up (+ margin for the first pose on a busy machine)
+        assert graph.wait(timeout=22.0) == "timeout", "a node died"
         ctrl = graph.nodes["formation_controller"].proc
         ctrl.send_signal(signal.SIGTERM)
         assert ctrl.wait(5) == 0
