@@ -22,13 +22,15 @@ def test_readme_begins_with_two_commands_and_ci_runs_the_test_one():
 
 
 # layer order of DESIGN.md: a module may import only modules at its own level or below
-LAYERS = ["errors", "neuron", "formation", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "sweep", "cli", "ros"]
+# cli sits on top: it dispatches to every command, the ROS bringup included (which starts the
+# nodes as processes); the ROS nodes never import it
+LAYERS = ["errors", "neuron", "formation", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "sweep", "ros", "cli"]
 CORE = {"neuron", "formation", "vision", "sim"}
 
 
 def _layer(module: str) -> str:
     part = module.split(".")[1] if module.startswith("snpd.") else module
-    return {"cli_vision": "cli"}.get(part, part)
+    return {"cli_vision": "cli", "cli_ros": "cli"}.get(part, part)
 
 
 def test_import_layering():

@@ -44,11 +44,12 @@ def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
     try:
         ctrl_log = tmp_path / "formation_controller.log"
         deadline = time.monotonic() + 30
-        while "controlling" not in (ctrl_log.read_text() if ctrl_log.exists() else ""):
-            assert time.monotonic() < deadline, "controller did not come up"
-            time.sleep(0.1)
-        # 20 s of formation after the controller is up (+ margin for the first pose on a busy machine)
-        assert graph.wait(timeout=22.0) == "timeout", "a node died"
+        # discovery takes a few seconds: wait for the first control step, then 20 s of formation
+        while "first control step" not in (ctrl_log.read_text() if ctrl_log.exists() else ""):
+            assert time.monotonic() < deadline, "the controller made no control step"
+            assert graph.wait(timeout=0.1) == "timeout", "a node died"
+        # + 3.5 s: the recorder may discover the state topic a second or two after the first step
+        assert graph.wait(timeout=24.5) == "timeout", "a node died"
         ctrl = graph.nodes["formation_controller"].proc
         ctrl.send_signal(signal.SIGTERM)
         assert ctrl.wait(5) == 0

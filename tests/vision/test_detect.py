@@ -66,6 +66,10 @@ def test_bad_detector_parameters():
 def test_pupil_backend_keeps_decode_sharpening():
     # pupil-apriltags stores int(0.25) == 0; the wrapper restores it. Separate process: the two C
     # wrappers cannot be loaded together.
+    import importlib.util
+
+    if importlib.util.find_spec("pupil_apriltags") is None:
+        pytest.skip("pupil-apriltags is not installed (the dev extra installs it)")
     code = textwrap.dedent("""
         import numpy as np
         from snpd.vision import TagDetector, tag_image

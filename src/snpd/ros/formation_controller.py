@@ -110,9 +110,12 @@ class FormationControllerNode(SnpdNode):
             return
         lim = s.scenario.controller.limits
         v, w, sat = saturate(out.v, out.w, lim.v_max, lim.w_max)  # current limits, always
+        first = self.last_step_stamp[f] == -np.inf
         self.last_step_stamp[f] = stamp
         now = self.now_s()
         self._publish_cmd(f, float(v), float(w), now)
+        if first:
+            self.get_logger().info(f"first control step for {f}")
         self.stopped[f] = False
         c = self.controllers[j]
         Px, Py = c.neuron_x.P, c.neuron_y.P
