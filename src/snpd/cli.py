@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -57,9 +58,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     write_aggregate(agg, out / "summary.csv")
     figs = plot_sweep(agg, params, out, scenarios[0].duration)
     cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", "saturation_last_10s_mean"]
-    print("  ".join(f"{c:>14.14}" for c in cols))
+    heads = [c.rsplit(".", 1)[-1] for c in params] + ["runs", "failed", "t_fail (med)", "w1_x (mean)", "sat. last 10 s"]
+    width = max(12, *(len(h) for h in heads))
+    print("  ".join(f"{h:>{width}}" for h in heads))
     for row in agg:
-        print("  ".join(f"{'-' if row[c] is None else format(row[c], '.4g'):>14}" for c in cols))
+        print("  ".join(f"{'-' if row[c] is None else format(row[c], '.4g'):>{width}}" for c in cols))
     print(f"\nwrote {results}, {out / 'summary.csv'} and {len(figs)} figures in {out}")
     return 0
 
@@ -105,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # e.g. piped into `head`: not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except ParameterError as exc:
         print(f"snpd {args.command}: error: {exc}", file=sys.stderr)
         return 2
