@@ -127,14 +127,19 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
         raise ParameterError("render", s.render, str(exc)) from exc
 
 
-def run_scenario(s: Scenario, base_dir: str | Path | None = None) -> dict[str, np.ndarray]:
-    """Simulate the scenario; return the time series of :func:`snpd.sim.loop.run_formation`."""
+def run_scenario(
+    s: Scenario, base_dir: str | Path | None = None, controller: FormationController | None = None
+) -> dict[str, np.ndarray]:
+    """Simulate the scenario; return the time series of :func:`snpd.sim.loop.run_formation`.
+
+    ``controller`` replaces the scenario's SNPD controller (e.g. a baseline with the same
+    interface); by default it is built from ``s.controller``."""
     path = make_path(s.path, base_dir)
     rel0 = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
     follower0 = world_pose(np.asarray(path.initial_pose), rel0)
     rng = np.random.default_rng(s.seed)
     camera = _make_camera(s, 1 + rel0.shape[0], rng)
-    controller = FormationController(s.controller)
+    controller = controller or FormationController(s.controller)
     return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot)
 
 
