@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario, follower_metrics, run_scenario, run_summary, summarize
+from snpd.experiment import Scenario, follower_metrics, follower_starts, formation_of, run_scenario, run_summary, schedule_of, summarize
 from snpd.formation import FormationController, NeuronParams, world_pose
 from snpd.neuron import SNPD
 from snpd.sim.camera_model import BatchModelCamera
@@ -64,7 +64,8 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics") -> di
     if s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
     path = make_path(s0.path)
-    rel0 = np.stack([np.atleast_2d(np.asarray(s.follower_initial, dtype=float)) for s in scenarios])
+    form = formation_of(s0)
+    rel0 = np.stack([follower_starts(s, form) for s in scenarios])
     follower0 = world_pose(np.asarray(path.initial_pose), rel0)
     controller = FormationController(
         s0.controller,
@@ -74,7 +75,7 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics") -> di
     camera = BatchModelCamera([s.camera for s in scenarios], [np.random.default_rng(s.seed) for s in scenarios])
     tau = np.array([s.robot.wheel_time_constant for s in scenarios])
     return simulate(path, follower0, controller, camera, s0.duration, s0.camera.rate, s0.robot,
-                    wheel_time_constant=tau, record=record)
+                    wheel_time_constant=tau, record=record, parents=form.parents, references=schedule_of(s0, form).at)
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
@@ -85,7 +86,7 @@ def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> 
         wf, wm = series["weights_final"][:, b], series["weights_max"][:, b]  # (2 neurons, F, 2)
         followers = [follower_metrics(t, err[:, j], sat[:, j], wf[:, j], wm[:, j], s.metrics, s.camera.rate)
                      for j in range(err.shape[1])]
-        out.append(run_summary(followers, s, t, series["valid"][:, b], truth=True))
+        out.append(run_summary(followers, s, t, series["valid"][:, b], truth=True, min_distance=series["min_distance"][:, b]))
     return out
 
 

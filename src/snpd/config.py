@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from pathlib import Path
 from typing import Any
@@ -96,9 +97,22 @@ def _convert(path: str, hint: Any, v: Any) -> Any:
         if not isinstance(v, dict):
             raise ConfigError(path, v, "must be a mapping")
         return v
-    if origin is tuple or origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
-        if origin is not tuple and float in args and _is_number(v):
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return None
+        if float in args and _is_number(v):
             return float(v)
+        for arg in args:
+            if arg is not type(None) and (arg is dict or typing.get_origin(arg) is dict) and isinstance(v, dict):
+                return v
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(path, v, "must be a list of numbers")
+        return _check_numbers(path, v)
+    if origin is tuple:
+        if args and typing.get_origin(args[0]) is dict:  # a list of mappings
+            if not isinstance(v, (list, tuple)) or not all(isinstance(x, dict) for x in v):
+                raise ConfigError(path, v, "must be a list of mappings")
+            return tuple(v)
         if not isinstance(v, (list, tuple)):
             raise ConfigError(path, v, "must be a list of numbers")
         return _check_numbers(path, v)

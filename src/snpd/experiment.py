@@ -22,13 +22,17 @@ from snpd.sim.camera_model import CameraModelParams, ModelCamera
 from snpd.sim.loop import run_formation
 from snpd.sim.paths import make_path
 from snpd.sim.turtlebot3 import TurtleBot3Params
+from snpd.shapes import Formation, ReferenceSchedule, formation_from_spec
 
 __all__ = [
     "Scenario",
     "Metrics",
     "run_scenario",
     "summarize",
+    "string_stability",
     "follower_metrics",
+    "formation_of",
+    "follower_starts",
     "run_summary",
     "failure_time",
     "write_run",
@@ -73,6 +77,14 @@ class Scenario:
     ceiling). ``follower_initial`` is the follower's start pose in the leader's start frame: the
     default puts the offset point 0.28 m from the reference (chosen). ``camera_kind`` is ``"model"``
     (fast noise model) or ``"render"`` (rendered frames through the AprilTag pipeline).
+
+    N followers: ``formation`` is a preset (``{shape, followers, spacing, chain}``) or a list of
+    ``{leader, reference}`` (see :mod:`snpd.shapes`); ``formation_switches`` are
+    ``{time, blend, **formation}`` with the references moving smoothly over ``blend`` seconds.
+    Without ``formation``, ``controller.reference`` may hold one pair per follower (all following
+    the lead robot). Followers start at ``follower_initial`` (one triple per follower, leader's
+    start frame), or, with a formation and a single triple, at their formation places displaced by
+    ``initial_offset``.
     """
 
     duration: float = 50.0
@@ -85,6 +97,9 @@ class Scenario:
     follower_initial: tuple[float, float, float] = (-0.9, 0.2, 0.0)
     metrics: Metrics = field(default_factory=Metrics)
     render: dict[str, Any] = field(default_factory=lambda: dict(RENDER_DEFAULTS))
+    formation: dict[str, Any] | None = None
+    formation_switches: tuple[dict[str, Any], ...] = ()
+    initial_offset: tuple[float, float] = (-0.2, 0.2)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
@@ -97,9 +112,48 @@ class Scenario:
         if fi.shape[-1:] != (3,) or not np.all(np.isfinite(fi)):
             raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
         make_path(self.path)  # validates the path specification
+        form = formation_of(self)  # validates the formation and its switches
+        schedule_of(self, form)
+        fi = np.asarray(self.follower_initial, dtype=float)
+        if fi.ndim == 2 and fi.shape[0] != form.n:
+            raise ParameterError("follower_initial", self.follower_initial, f"needs one (x, y, theta) per follower ({form.n})")
         for key in self.render:
             if key not in RENDER_KEYS:
                 raise ParameterError(f"render.{key}", self.render[key], f"unknown key; known keys: {', '.join(sorted(RENDER_KEYS))}")
+
+
+def formation_of(s: Scenario) -> Formation:
+    """Who follows whom and at which reference (the paper's single follower by default)."""
+    if s.formation is not None:
+        if not isinstance(s.formation, dict):
+            raise ParameterError("formation", s.formation, "must be a mapping (a preset or a list of followers)")
+        return formation_from_spec(s.formation)
+    refs = np.atleast_2d(np.asarray(s.controller.reference, dtype=float))
+    return Formation((0,) * len(refs), tuple(tuple(float(v) for v in r) for r in refs))
+
+
+def schedule_of(s: Scenario, form: Formation | None = None) -> ReferenceSchedule:
+    form = form or formation_of(s)
+    switches = []
+    for i, sw in enumerate(s.formation_switches):
+        if not isinstance(sw, dict) or "time" not in sw:
+            raise ParameterError(f"formation_switches[{i}]", sw, "must be {time, blend, shape/followers...}")
+        spec = {k: v for k, v in sw.items() if k not in ("time", "blend")}
+        spec.setdefault("followers", form.n) if "shape" in spec else None
+        switches.append((float(sw["time"]), formation_from_spec(spec), float(sw.get("blend", 2.0))))
+    return ReferenceSchedule(form, switches)
+
+
+def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
+    """Start poses ``(n_followers, 3)`` in the lead robot's start frame."""
+    form = form or formation_of(s)
+    fi = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
+    if fi.shape[0] == form.n and (s.formation is None or fi.shape[0] > 1 or form.n == 1 and s.formation is None):
+        return fi
+    if s.formation is None:
+        return np.broadcast_to(fi, (form.n, 3)).copy()
+    place = form.positions() - [s.controller.d, 0.0] + np.asarray(s.initial_offset, dtype=float)
+    return np.column_stack([place, np.zeros(form.n)])
 
 
 def with_lambda(s: Scenario, lam: float) -> Scenario:
@@ -135,12 +189,13 @@ def run_scenario(
     ``controller`` replaces the scenario's SNPD controller (e.g. a baseline with the same
     interface); by default it is built from ``s.controller``."""
     path = make_path(s.path, base_dir)
-    rel0 = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
-    follower0 = world_pose(np.asarray(path.initial_pose), rel0)
+    form = formation_of(s)
+    follower0 = world_pose(np.asarray(path.initial_pose), follower_starts(s, form))
     rng = np.random.default_rng(s.seed)
-    camera = _make_camera(s, 1 + rel0.shape[0], rng)
+    camera = _make_camera(s, 1 + form.n, rng)
     controller = controller or FormationController(s.controller)
-    return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot)
+    return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot,
+                         parents=form.parents, references=schedule_of(s, form).at)
 
 
 def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
@@ -190,9 +245,13 @@ def follower_metrics(
     }
 
 
-def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool) -> dict[str, Any]:
-    """The summary of a run: the first follower's metrics at top level, all of them in ``followers``."""
+def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
+                min_distance: np.ndarray | None = None) -> dict[str, Any]:
+    """The summary of a run: the first follower's metrics at top level, all of them in ``followers``;
+    ``min_distance_m`` is the smallest distance between any two robots's centres over the run."""
     out: dict[str, Any] = dict(followers[0])
+    if min_distance is not None and np.any(np.isfinite(min_distance)):
+        out["min_distance_m"] = float(np.nanmin(min_distance))
     out.update(
         error_source="ground_truth" if truth else "measured",
         duration_s=float(t[-1] + 1.0 / s.camera.rate),
@@ -218,7 +277,38 @@ def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
         w = np.stack([series["weights_x"][:, j], series["weights_y"][:, j]], axis=1)  # (T, 2, 2)
         followers.append(follower_metrics(
             t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate))
-    return run_summary(followers, s, t, series["valid"], truth)
+    out = run_summary(followers, s, t, series["valid"], truth, series.get("min_distance"))
+    form = formation_of(s)
+    if any(p != 0 for p in form.parents):
+        out["string_stability"] = string_stability(form.parents, t, np.hypot(ex, ey))
+    return out
+
+
+def string_stability(parents: tuple[int, ...], t: np.ndarray, err: np.ndarray) -> dict[str, Any]:
+    """How the formation error grows along chains of followers.
+
+    Per depth (1: follows the lead robot, 2: follows a depth-1 follower, ...): the largest RMS and
+    peak error over the second half of the run (after the start transient) among the followers at
+    that depth, and the ratio of each depth's values to the previous depth's. Ratios above 1 mean
+    errors amplify down the chain (not string stable in this run)."""
+    depth = []
+    for j in range(len(parents)):
+        k, dpt = j + 1, 0
+        while k != 0:
+            k, dpt = parents[k - 1], dpt + 1
+        depth.append(dpt)
+    late = t >= t[-1] / 2
+    rms, peak = [], []
+    depths = sorted(set(depth))
+    for dpt in depths:
+        cols = [j for j in range(len(parents)) if depth[j] == dpt]
+        e = err[late][:, cols]
+        rms.append(float(np.max(np.sqrt(np.nanmean(e**2, axis=0)))))
+        peak.append(float(np.nanmax(e)))
+    ratio = [rms[i + 1] / rms[i] if rms[i] > 0 else None for i in range(len(rms) - 1)]
+    pratio = [peak[i + 1] / peak[i] if peak[i] > 0 else None for i in range(len(peak) - 1)]
+    return {"depths": depths, "rms_error_m": rms, "peak_error_m": peak, "rms_ratio": ratio, "peak_ratio": pratio,
+            "amplifies": bool(any(r is not None and r > 1.0 for r in ratio + pratio))}
 
 
 def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:

@@ -15,7 +15,7 @@ matplotlib.use("Agg")  # headless: figures are written, never shown
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_errors", "plot_weights", "plot_controls", "write_figures", "comparison_table"]
+__all__ = ["plot_errors", "plot_weights", "plot_controls", "plot_paths", "write_figures", "comparison_table"]
 
 Runs = Mapping[str, tuple[dict[str, np.ndarray], dict[str, Any]]]
 COLORS = {"regularized": "tab:blue", "unregularized": "tab:red"}
@@ -37,6 +37,42 @@ def _errors(series: dict[str, np.ndarray], j: int = 0) -> tuple[np.ndarray, np.n
     return series["e_x"][:, j], series["e_y"][:, j]
 
 
+LINESTYLES = ("-", "--", ":", "-.")
+
+
+def _n_followers(series: dict[str, np.ndarray]) -> int:
+    return series["v"].shape[1]
+
+
+def _label(label: str, j: int, series: dict[str, np.ndarray]) -> str:
+    return label if _n_followers(series) == 1 else f"{label}, follower {j + 1}"
+
+
+def plot_paths(runs: Runs, path: Path) -> Path:
+    """The robots' true paths on the floor, one panel per variant; markers every 10 s."""
+    n = len(runs)
+    fig, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.8), squeeze=False)
+    for ax, (label, (series, summary)) in zip(axes[0], runs.items()):
+        t = series["t"]
+        tick = np.flatnonzero(np.isclose(np.mod(t, 10.0), 0.0, atol=0.5 * (t[1] - t[0]))) if t.size > 1 else []
+        lead = series["leader_pose"]
+        ax.plot(lead[:, 0], lead[:, 1], color="k", lw=1.4, label="leader")
+        for j in range(_n_followers(series)):
+            f = series["follower_pose"][:, j]
+            ax.plot(f[:, 0], f[:, 1], lw=1.0, color=f"C{j}", label=f"follower {j + 1}")
+            ax.plot(f[tick, 0], f[tick, 1], "o", ms=3, color=f"C{j}")
+        ax.plot(lead[tick, 0], lead[tick, 1], "o", ms=3, color="k")
+        md = summary.get("min_distance_m")
+        ax.set_title(f"{label}" + (f" (closest robots: {md:.2f} m)" if md is not None else ""), fontsize=10)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle("Paths on the floor (markers every 10 s)")
+    return _save(fig, path)
+
+
 def _z(label: str) -> int:
     # the regularized run is drawn on top: it is the small signal a reader must still see
     return 3 if label == "regularized" else 2
@@ -46,12 +82,15 @@ def plot_errors(runs: Runs, path: Path, metrics: Any = None) -> Path:
     """Fig. 5: formation errors e_x, e_y over time, and the error norm on a log scale."""
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.0), sharex=True, gridspec_kw={"height_ratios": [1, 1, 1.2]})
     for i, (label, (series, summary)) in enumerate(runs.items()):
-        ex, ey = _errors(series)
         c = _color(label, i)
-        tf = summary.get("failure_time_s")
-        lab = f"{label} (fails at {tf:.1f} s)" if tf is not None else f"{label} (no failure)"
-        for ax, e in zip(axes, (ex, ey, np.hypot(ex, ey))):
-            ax.plot(series["t"], e, color=c, lw=0.9, label=lab, zorder=_z(label))
+        for j in range(_n_followers(series)):
+            ex, ey = _errors(series, j)
+            fs = summary.get("followers", [summary])[j] if j else summary
+            tf = fs.get("failure_time_s")
+            lab = _label(label, j, series) + (f" (fails at {tf:.1f} s)" if tf is not None else " (no failure)")
+            for ax, e in zip(axes, (ex, ey, np.hypot(ex, ey))):
+                ax.plot(series["t"], e, color=c, lw=0.9, ls=LINESTYLES[j % len(LINESTYLES)], label=lab, zorder=_z(label))
+        for ax in axes:
             _mark_failure(ax, summary, c)
     for ax, name in zip(axes, ("x", "y")):
         ax.axhline(0.0, color="0.6", lw=0.6)
@@ -79,9 +118,12 @@ def plot_weights(runs: Runs, path: Path) -> Path:
     for i, (label, (series, summary)) in enumerate(runs.items()):
         c = _color(label, i)
         for row, axis in enumerate(("x", "y")):
-            w = series[f"weights_{axis}"][:, 0]
+            for j in range(_n_followers(series)):
+                w = series[f"weights_{axis}"][:, j]
+                for col in range(2):
+                    axes[row, col].plot(series["t"], w[:, col], color=c, lw=1.2, ls=LINESTYLES[j % len(LINESTYLES)],
+                                        label=_label(label, j, series), zorder=_z(label))
             for col in range(2):
-                axes[row, col].plot(series["t"], w[:, col], color=c, lw=1.2, label=label, zorder=_z(label))
                 _mark_failure(axes[row, col], summary, c)
     for row, axis in enumerate(("x", "y")):
         axes[row, 0].set_ylabel(rf"$w_1$ ($u_{axis}$ neuron)")
@@ -102,8 +144,10 @@ def plot_controls(runs: Runs, path: Path, limits: tuple[float, float] | None = N
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
     for i, (label, (series, summary)) in enumerate(runs.items()):
         c = _color(label, i)
-        axes[0].plot(series["t"], series["v"][:, 0], color=c, lw=0.8, label=label, zorder=_z(label))
-        axes[1].plot(series["t"], series["w"][:, 0], color=c, lw=0.8, label=label, zorder=_z(label))
+        for j in range(_n_followers(series)):
+            ls = LINESTYLES[j % len(LINESTYLES)]
+            axes[0].plot(series["t"], series["v"][:, j], color=c, lw=0.8, ls=ls, label=_label(label, j, series), zorder=_z(label))
+            axes[1].plot(series["t"], series["w"][:, j], color=c, lw=0.8, ls=ls, label=_label(label, j, series), zorder=_z(label))
         for ax in axes:
             _mark_failure(ax, summary, c)
     if limits is not None:
@@ -135,6 +179,7 @@ def write_figures(runs: Runs, out_dir: Path, limits: tuple[float, float] | None 
         plot_errors(runs, out_dir / "fig5_errors.png", metrics),
         plot_weights(runs, out_dir / "fig6_weights.png"),
         plot_controls(runs, out_dir / "fig7_controls.png", limits),
+        plot_paths(runs, out_dir / "paths.png"),
     ]
 
 

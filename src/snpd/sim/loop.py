@@ -17,7 +17,7 @@ camera objects passed in. :func:`run_formation` is the single run: a batch of on
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -58,7 +58,7 @@ SERIES_FIELDS = (
     "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated",
 )
 # what record="metrics" keeps: enough for every metric of summary.json, at a fraction of the memory
-METRIC_FIELDS = ("t", "valid", "error_norm", "saturated", "weights_final", "weights_max")
+METRIC_FIELDS = ("t", "valid", "error_norm", "saturated", "weights_final", "weights_max", "min_distance")
 
 
 def _allocate(record: str, n: int, B: int, F: int) -> dict[str, np.ndarray]:
@@ -95,8 +95,15 @@ def simulate(
     wheel_time_constant: Any = None,
     leader_initial: Any = None,
     record: str = "full",
+    parents: Any = None,
+    references: Callable[[float], np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate ``B`` runs in lockstep for ``duration`` seconds.
+
+    ``parents`` (one per follower) says whom each follower follows: 0 the lead robot, ``k`` follower
+    ``k`` (default: all follow the lead robot). A follower whose leader is another follower gets that
+    follower's current command as its feedforward. ``references(t)`` gives the followers' references
+    ``(n_followers, 2)`` over time (default: the controller's fixed reference).
 
     ``follower_initial`` is ``(B, n_followers, 3)`` world poses; ``controller`` has batch shape
     ``(B, n_followers)`` (its neurons may hold per-run parameter arrays of shape ``(B, 1)``);
@@ -116,8 +123,12 @@ def simulate(
     leader = TurtleBot3(lead0.copy(), robot, tau)
     followers = TurtleBot3(fol0.copy(), robot, None if tau is None else tau[:, None])
     d = controller.params.d
-    ref = controller.reference
+    par = np.zeros(F, dtype=int) if parents is None else np.asarray(parents, dtype=int)
+    from_leader = (par == 0)[None, :, None]  # (1, F, 1)
+    par_f = np.maximum(par - 1, 0)  # index among the followers of a follower's leader
     out = _allocate(record, n_steps, B, F)
+    out["min_distance"] = np.empty((n_steps, B))
+    pairs = np.triu_indices(F + 1, 1)
     out["t"] = np.arange(n_steps) * dt
     full = record == "full"
     if not full:
@@ -136,8 +147,14 @@ def simulate(
         leader.command(v_lead, w_lead)
         lead_cmd = np.array([float(v_lead), float(w_lead)])
         active = valid[:, None]
+        if references is not None:
+            controller.reference = np.asarray(references(t), dtype=float)
+        ref = controller.reference
         if valid.any():
-            last = controller.step(meas[:, :1], meas[:, 1:], lead_cmd, t, active=None if valid.all() else active)
+            # feedforward: the lead robot's path command, or the command a leading follower executes
+            held = np.stack([v_hold, w_hold], axis=-1)[:, par_f]
+            lv = np.where(from_leader, lead_cmd, held)
+            last = controller.step(meas[:, par], meas[:, 1:], lv, t, active=None if valid.all() else active)
             v_hold = np.where(active, last.v, v_hold)
             w_hold = np.where(active, last.w, w_hold)
             sat_hold = np.where(active, last.saturated, sat_hold)
@@ -145,15 +162,18 @@ def simulate(
             followers.command(v_hold, w_hold)
         out["valid"][k] = valid
         out["saturated"][k] = sat_hold
-        xh_t, yh_t = offset_point(relative_pose(leader.state.pose[:, None, :], followers.state.pose), d)
+        all_true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
+        xh_t, yh_t = offset_point(relative_pose(all_true[:, par], followers.state.pose), d)
+        gaps = all_true[:, pairs[0], :2] - all_true[:, pairs[1], :2]
+        out["min_distance"][k] = np.min(np.hypot(gaps[..., 0], gaps[..., 1]), axis=1)
         if full:
             out["leader_pose"][k] = leader.state.pose
             out["follower_pose"][k] = followers.state.pose
             out["leader_cmd"][k] = lead_cmd
             out["leader_meas"][k] = np.where(valid[:, None], meas[:, 0], np.nan)
             out["follower_meas"][k] = np.where(valid[:, None, None], meas[:, 1:], np.nan)
-            out["e_x_true"][k] = ref[0] - xh_t
-            out["e_y_true"][k] = ref[1] - yh_t
+            out["e_x_true"][k] = ref[..., 0] - xh_t
+            out["e_y_true"][k] = ref[..., 1] - yh_t
             out["v"][k], out["w"][k] = v_hold, w_hold
             if last is not None:
                 # a run that has not had a frame yet, or missed this one, shows what it holds
@@ -165,7 +185,7 @@ def simulate(
             out["P_x"][k] = np.broadcast_to(controller.neuron_x.P, (B, F, 2, 2))
             out["P_y"][k] = np.broadcast_to(controller.neuron_y.P, (B, F, 2, 2))
         else:
-            out["error_norm"][k] = np.hypot(ref[0] - xh_t, ref[1] - yh_t)
+            out["error_norm"][k] = np.hypot(ref[..., 0] - xh_t, ref[..., 1] - yh_t)
             np.maximum(w_max[0], controller.neuron_x.w, out=w_max[0])
             np.maximum(w_max[1], controller.neuron_y.w, out=w_max[1])
         leader.advance(dt)
@@ -186,6 +206,8 @@ def run_formation(
     rate: float,
     robot: TurtleBot3Params | None = None,
     leader_initial: Any = None,
+    parents: Any = None,
+    references: Callable[[float], np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """One run, as a batch of one (the same code path as :func:`simulate`).
 
@@ -195,5 +217,6 @@ def run_formation(
     """
     fol0 = np.atleast_2d(np.asarray(follower_initial, dtype=float))[None]
     batch_camera = camera.batch if isinstance(camera, ModelCamera) else _OneRunAsBatch(camera)
-    out = simulate(path, fol0, controller, batch_camera, duration, rate, robot, leader_initial=leader_initial)
+    out = simulate(path, fol0, controller, batch_camera, duration, rate, robot, leader_initial=leader_initial,
+                   parents=parents, references=references)
     return {name: (arr if name in ("t", "leader_cmd") else arr[:, 0]) for name, arr in out.items()}
