@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario, follower_metrics, follower_starts, formation_of, run_scenario, run_summary, schedule_of, summarize
+from snpd.experiment import Scenario, follower_metrics, follower_starts, formation_of, run_scenario, run_summary, schedule_of, slip_schedule, summarize
 from snpd.formation import FormationController, NeuronParams, world_pose
 from snpd.neuron import SNPD
 from snpd.sim.camera_model import BatchModelCamera
@@ -75,7 +75,8 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics") -> di
     camera = BatchModelCamera([s.camera for s in scenarios], [np.random.default_rng(s.seed) for s in scenarios])
     tau = np.array([s.robot.wheel_time_constant for s in scenarios])
     return simulate(path, follower0, controller, camera, s0.duration, s0.camera.rate, s0.robot,
-                    wheel_time_constant=tau, record=record, parents=form.parents, references=schedule_of(s0, form).at)
+                    wheel_time_constant=tau, record=record, parents=form.parents, references=schedule_of(s0, form).at,
+                    slip=slip_schedule(s0.disturbances, form.n + 1))
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:

@@ -18,7 +18,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 from snpd.formation import ControllerParams, FormationController, NeuronParams, world_pose
-from snpd.sim.camera_model import CameraModelParams, ModelCamera
+from snpd.sim.camera_model import CameraModelParams, ModelCamera, OdometryPoses
 from snpd.sim.loop import run_formation
 from snpd.sim.paths import make_path
 from snpd.sim.turtlebot3 import TurtleBot3Params
@@ -97,6 +97,7 @@ class Scenario:
     follower_initial: tuple[float, float, float] = (-0.9, 0.2, 0.0)
     metrics: Metrics = field(default_factory=Metrics)
     render: dict[str, Any] = field(default_factory=lambda: dict(RENDER_DEFAULTS))
+    disturbances: tuple[dict[str, Any], ...] = ()
     formation: dict[str, Any] | None = None
     formation_switches: tuple[dict[str, Any], ...] = ()
     initial_offset: tuple[float, float] = (-0.2, 0.2)
@@ -106,20 +107,59 @@ class Scenario:
             raise ParameterError("duration", self.duration, "must be a finite number of seconds > 0")
         if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
             raise ParameterError("seed", self.seed, "must be an integer >= 0")
-        if self.camera_kind not in ("model", "render"):
-            raise ParameterError("camera_kind", self.camera_kind, "must be 'model' or 'render'")
+        if self.camera_kind not in ("model", "render", "odometry"):
+            raise ParameterError("camera_kind", self.camera_kind, "must be 'model', 'render' or 'odometry'")
         fi = np.asarray(self.follower_initial, dtype=float)
         if fi.shape[-1:] != (3,) or not np.all(np.isfinite(fi)):
             raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
         make_path(self.path)  # validates the path specification
         form = formation_of(self)  # validates the formation and its switches
         schedule_of(self, form)
+        slip_schedule(self.disturbances, form.n + 1)
         fi = np.asarray(self.follower_initial, dtype=float)
         if fi.ndim == 2 and fi.shape[0] != form.n:
             raise ParameterError("follower_initial", self.follower_initial, f"needs one (x, y, theta) per follower ({form.n})")
         for key in self.render:
             if key not in RENDER_KEYS:
                 raise ParameterError(f"render.{key}", self.render[key], f"unknown key; known keys: {', '.join(sorted(RENDER_KEYS))}")
+
+
+def slip_schedule(disturbances: Any, n_robots: int):
+    """``slip(t) -> (n_robots, 2)`` from disturbance specs ``{robot, wheel, start, duration, slip}``
+    (``robot`` 0 is the lead robot, ``k`` follower ``k``; ``wheel`` left, right or both; ``slip`` 1 means
+    the wheel turns without moving the robot, as a tyre spinning in a groove). None without any."""
+    events = []
+    for i, d in enumerate(disturbances):
+        name = f"disturbances[{i}]"
+        if not isinstance(d, dict):
+            raise ParameterError(name, d, "must be {robot, wheel, start, duration, slip}")
+        extra = set(d) - {"robot", "wheel", "start", "duration", "slip"}
+        if extra:
+            raise ParameterError(f"{name}.{sorted(extra)[0]}", d[sorted(extra)[0]], "unknown key; known: robot, wheel, start, duration, slip")
+        robot, wheel = d.get("robot", 1), d.get("wheel", "right")
+        start, dur, amount = d.get("start"), d.get("duration"), d.get("slip", 1.0)
+        if not (isinstance(robot, int) and 0 <= robot < n_robots):
+            raise ParameterError(f"{name}.robot", robot, f"must be a robot index 0..{n_robots - 1} (0: the lead robot)")
+        if wheel not in ("left", "right", "both"):
+            raise ParameterError(f"{name}.wheel", wheel, "must be left, right or both")
+        for key, v, lo in (("start", start, 0.0), ("duration", dur, 0.0)):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v >= lo):
+                raise ParameterError(f"{name}.{key}", v, "must be a finite number of seconds >= 0")
+        if not (isinstance(amount, (int, float)) and 0.0 <= amount <= 1.0):
+            raise ParameterError(f"{name}.slip", amount, "must be in [0, 1] (1: no grip at all)")
+        cols = {"left": [0], "right": [1], "both": [0, 1]}[wheel]
+        events.append((robot, cols, float(start), float(start) + float(dur), float(amount)))
+    if not events:
+        return None
+
+    def slip(t: float) -> np.ndarray:
+        out = np.zeros((n_robots, 2))
+        for robot, cols, t0, t1, amount in events:
+            if t0 <= t < t1:
+                out[robot, cols] = np.maximum(out[robot, cols], amount)
+        return out
+
+    return slip
 
 
 def formation_of(s: Scenario) -> Formation:
@@ -165,6 +205,8 @@ def with_lambda(s: Scenario, lam: float) -> Scenario:
 def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
     if s.camera_kind == "model":
         return ModelCamera(s.camera, rng)
+    if s.camera_kind == "odometry":
+        return OdometryPoses(latency_frames=1)
     try:
         from snpd.sim.render import make_rendered_camera
     except ImportError as exc:  # the optional vision dependencies
@@ -195,7 +237,8 @@ def run_scenario(
     camera = _make_camera(s, 1 + form.n, rng)
     controller = controller or FormationController(s.controller)
     return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot,
-                         parents=form.parents, references=schedule_of(s, form).at)
+                         parents=form.parents, references=schedule_of(s, form).at,
+                         slip=slip_schedule(s.disturbances, form.n + 1))
 
 
 def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
@@ -329,6 +372,9 @@ def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.nda
             cols.append((f"follower_{a}{sfx}", series["follower_pose"][:, j, i]))
         for i, a in enumerate(axes):
             cols.append((f"follower_meas_{a}{sfx}", series["follower_meas"][:, j, i]))
+        if "follower_odom" in series:
+            for i, a in enumerate(axes):
+                cols.append((f"follower_odom_{a}{sfx}", series["follower_odom"][:, j, i]))
         for name in ("e_x", "e_y", "e_x_true", "e_y_true"):
             cols.append((name + sfx, series[name][:, j]))
         for axis in ("x", "y"):

@@ -30,7 +30,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 
-__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera"]
+__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses"]
 
 
 @dataclass(frozen=True)
@@ -127,3 +127,28 @@ class ModelCamera:
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         meas, valid = self.batch.frame(np.asarray(true_poses, dtype=float)[None])
         return meas[0], valid[0]
+
+
+class OdometryPoses:
+    """Poses from each robot's own wheel odometry (``/odom``), instead of the camera.
+
+    The loop hands it the robots' encoder odometry; it delivers it ``latency_frames`` later
+    (default 1: the odometry topic and the Wi-Fi hop), exactly, at the camera rate. Odometry does not
+    see what the encoders cannot: a slipping wheel, a push, a stuck tyre.
+    """
+
+    uses_odometry = True
+
+    def __init__(self, latency_frames: int = 1, n_runs: int = 1) -> None:
+        if not (isinstance(latency_frames, int) and latency_frames >= 0):
+            raise ParameterError("odometry.latency_frames", latency_frames, "must be an integer >= 0")
+        self.latency_frames = latency_frames
+        self._queue: list[np.ndarray] = []
+        self._n = n_runs
+
+    def frame(self, odom_poses: Any) -> tuple[np.ndarray, np.ndarray]:
+        odom_poses = np.array(odom_poses, dtype=float)
+        self._queue.append(odom_poses)
+        if len(self._queue) <= self.latency_frames:
+            return np.full_like(odom_poses, np.nan), np.zeros(odom_poses.shape[:-2], dtype=bool)
+        return self._queue.pop(0), np.ones(odom_poses.shape[:-2], dtype=bool)

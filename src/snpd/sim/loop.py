@@ -73,7 +73,7 @@ def _allocate(record: str, n: int, B: int, F: int) -> dict[str, np.ndarray]:
     out["leader_pose"] = np.empty((n, B, 3))
     out["leader_meas"] = np.full((n, B, 3), np.nan)
     out["leader_cmd"] = np.empty((n, 2))
-    for name in ("follower_pose", "follower_meas"):
+    for name in ("follower_pose", "follower_meas", "follower_odom"):
         out[name] = np.full((n, B, F, 3), np.nan)
     for name in ("weights_x", "weights_y"):
         out[name] = np.empty((n, B, F, 2))
@@ -97,13 +97,17 @@ def simulate(
     record: str = "full",
     parents: Any = None,
     references: Callable[[float], np.ndarray] | None = None,
+    slip: Callable[[float], np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate ``B`` runs in lockstep for ``duration`` seconds.
 
     ``parents`` (one per follower) says whom each follower follows: 0 the lead robot, ``k`` follower
     ``k`` (default: all follow the lead robot). A follower whose leader is another follower gets that
     follower's current command as its feedforward. ``references(t)`` gives the followers' references
-    ``(n_followers, 2)`` over time (default: the controller's fixed reference).
+    ``(n_followers, 2)`` over time (default: the controller's fixed reference); ``slip(t)`` each
+    robot's wheel slip ``(n_robots, 2)`` (left, right; 0 grip, 1 spinning without moving the robot).
+    A camera with ``uses_odometry = True`` is given the robots' encoder odometry instead of the
+    true poses.
 
     ``follower_initial`` is ``(B, n_followers, 3)`` world poses; ``controller`` has batch shape
     ``(B, n_followers)`` (its neurons may hold per-run parameter arrays of shape ``(B, 1)``);
@@ -142,7 +146,10 @@ def simulate(
     for k in range(n_steps):
         t = k * dt
         true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
-        meas, valid = camera.frame(true)
+        if getattr(camera, "uses_odometry", False):  # poses from each robot's own wheel odometry
+            meas, valid = camera.frame(np.concatenate([leader.state.odom[:, None, :], followers.state.odom], axis=1))
+        else:
+            meas, valid = camera.frame(true)
         v_lead, w_lead = path.command(t)
         leader.command(v_lead, w_lead)
         lead_cmd = np.array([float(v_lead), float(w_lead)])
@@ -169,6 +176,7 @@ def simulate(
         if full:
             out["leader_pose"][k] = leader.state.pose
             out["follower_pose"][k] = followers.state.pose
+            out["follower_odom"][k] = followers.state.odom
             out["leader_cmd"][k] = lead_cmd
             out["leader_meas"][k] = np.where(valid[:, None], meas[:, 0], np.nan)
             out["follower_meas"][k] = np.where(valid[:, None, None], meas[:, 1:], np.nan)
@@ -188,6 +196,10 @@ def simulate(
             out["error_norm"][k] = np.hypot(ref[..., 0] - xh_t, ref[..., 1] - yh_t)
             np.maximum(w_max[0], controller.neuron_x.w, out=w_max[0])
             np.maximum(w_max[1], controller.neuron_y.w, out=w_max[1])
+        if slip is not None:
+            sl = np.asarray(slip(t), dtype=float)  # (n_robots, 2): left, right
+            leader.slip[:] = sl[0]
+            followers.slip[:] = sl[1:]
         leader.advance(dt)
         followers.advance(dt)
     if not full:
@@ -208,6 +220,7 @@ def run_formation(
     leader_initial: Any = None,
     parents: Any = None,
     references: Callable[[float], np.ndarray] | None = None,
+    slip: Callable[[float], np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """One run, as a batch of one (the same code path as :func:`simulate`).
 
@@ -216,7 +229,12 @@ def run_formation(
     follower axis.
     """
     fol0 = np.atleast_2d(np.asarray(follower_initial, dtype=float))[None]
-    batch_camera = camera.batch if isinstance(camera, ModelCamera) else _OneRunAsBatch(camera)
+    if isinstance(camera, ModelCamera):
+        batch_camera = camera.batch
+    elif getattr(camera, "uses_odometry", False):
+        batch_camera = camera  # works on any batch shape
+    else:
+        batch_camera = _OneRunAsBatch(camera)
     out = simulate(path, fol0, controller, batch_camera, duration, rate, robot, leader_initial=leader_initial,
-                   parents=parents, references=references)
+                   parents=parents, references=references, slip=slip)
     return {name: (arr if name in ("t", "leader_cmd") else arr[:, 0]) for name, arr in out.items()}
