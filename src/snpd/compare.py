@@ -1,0 +1,290 @@
+"""``snpd compare``: the SNPD against baselines on one scenario, over many seeds.
+
+Every controller runs the same scenario (path, start, camera, saturation) with the same seeds, so
+run ``b`` of every controller sees the same camera noise and frame drops. The controllers
+(:data:`CONTROLLERS`):
+
+* ``regularized`` -- SNPD, EKF with the scenario's lambda (paper: 0.001);
+* ``unregularized`` -- SNPD, lambda = 0;
+* ``pd_hand`` -- :class:`~snpd.baselines.FixedPD` with :data:`HAND_TUNED` gains (docs/compare.md:
+  from the loop's latency, then checked by a small sweep, :func:`tune_fixed_pd`);
+* ``pd_converged`` -- FixedPD with the gains the regularized SNPD ends with in this scenario
+  (mean over the seeds of its final weights, per neuron);
+* ``gradient_pd`` -- :class:`~snpd.baselines.GradientNeuronPD`, learning rate
+  :data:`GRADIENT_ETA`;
+* ``snpid`` -- :class:`~snpd.baselines.SNPID`, EKF settings of the scenario's neurons.
+
+Metrics of one run (:func:`run_metrics`), on the true formation error norm ``|e|``:
+``rms_all`` / ``rms_last_10s``; ``max_after_10s`` (largest ``|e|`` from t = 10 s on, after the start
+transient); ``settling_time`` (first time after which ``|e|`` stays under ``metrics.converged_error``,
+2 cm, to the end of the run; none if it ends above); ``saturation`` (share of steps with a clipped
+command); ``effort`` (mean of ``v^2 + (d w)^2`` over the run, m^2/s^2: the squared speed of the
+offset point); ``variation`` (mean of ``|dv| + d |dw|`` per second, m/s^2: how hard the commands
+chatter); ``failure_time`` (:func:`snpd.experiment.failure_time`). Each is aggregated over seeds
+as mean +- a 95 % Student-t interval (:func:`aggregate`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from snpd.baselines import SNPID, FixedPD, GradientNeuronPD
+from snpd.config import dump_yaml
+from snpd.errors import ParameterError
+from snpd.experiment import Scenario, run_scenario, summarize, with_lambda
+from snpd.formation import FormationController, world_pose
+from snpd.neuron import SNPD
+from snpd.report import write_figures
+from snpd.sim.camera_model import BatchModelCamera
+from snpd.sim.loop import simulate
+from snpd.sim.paths import make_path
+from snpd.sweep_report import t_quantile
+
+__all__ = [
+    "CONTROLLERS", "LABELS", "HAND_TUNED", "GRADIENT_ETA", "METRICS", "simulate_seeds", "run_metrics",
+    "aggregate", "compare", "tune_fixed_pd", "markdown_table",
+]
+
+CONTROLLERS = ("regularized", "pd_hand", "pd_converged", "unregularized", "gradient_pd", "snpid")
+# figure order: report.py colours "regularized" blue and "unregularized" red; the others take the
+# default cycle by position (C1 orange, C2 green, C4 purple, C5 brown), so no two share a colour
+LABELS = {
+    "regularized": "SNPD, lambda = 0.001",
+    "unregularized": "SNPD, lambda = 0",
+    "pd_hand": "fixed PD, hand-tuned",
+    "pd_converged": "fixed PD, SNPD's final gains",
+    "gradient_pd": "gradient-trained neuron PD",
+    "snpid": "SNPID (EKF, clamped integral)",
+}
+# (kp [1/s], kd [per-step difference]) for both axes: chosen in docs/compare.md ("hand-tuned PD")
+HAND_TUNED = (3.0, 1.0)
+# learning rate of the gradient-trained neuron: chosen in docs/compare.md ("gradient-trained PD")
+GRADIENT_ETA = 1.0
+
+METRICS = (
+    ("rms_all", "RMS error, all [mm]", 1e3),
+    ("rms_last_10s", "RMS error, last 10 s [mm]", 1e3),
+    ("max_after_10s", "max error, t >= 10 s [mm]", 1e3),
+    ("settling_time", "settling time (< 2 cm) [s]", 1.0),
+    ("saturation", "saturated [%]", 100.0),
+    ("effort", "effort mean v^2+(d w)^2 [1e-3 m^2/s^2]", 1e3),
+    ("variation", "command variation [m/s^2]", 1.0),
+    ("failure_time", "failure time [s]", 1.0),
+)
+
+
+def _neuron_pair(name: str, s: Scenario, n_runs: int, converged: Any = None) -> tuple[Any, Any]:
+    nx, ny = s.controller.neuron_x, s.controller.neuron_y
+    if name == "regularized":
+        return nx.make(), ny.make()
+    if name == "unregularized":
+        z = with_lambda(s, 0.0).controller
+        return z.neuron_x.make(), z.neuron_y.make()
+    if name == "pd_hand":
+        return FixedPD(*HAND_TUNED), FixedPD(*HAND_TUNED)
+    if name == "pd_converged":
+        if converged is None:
+            raise ParameterError("converged", None, "pd_converged needs the regularized SNPD's final gains")
+        c = np.asarray(converged, dtype=float)  # (2 neurons, 2 gains)
+        return FixedPD(c[0, 0], c[0, 1]), FixedPD(c[1, 0], c[1, 1])
+    if name == "gradient_pd":
+        return GradientNeuronPD(eta=GRADIENT_ETA, w0=nx.w0), GradientNeuronPD(eta=GRADIENT_ETA, w0=ny.w0)
+    if name == "snpid":
+        def one(p):
+            P0 = np.eye(3)
+            P0[:2, :2] = p.P0
+            Q = 0.01 * np.eye(3)
+            Q[:2, :2] = p.Q
+            return SNPID(R=p.R, eta=p.eta, lam=p.lam, P0=P0, Q=Q, w0=(*p.w0, 0.0))
+        return one(nx), one(ny)
+    raise ParameterError("controller", name, f"unknown; known: {', '.join(CONTROLLERS)}")
+
+
+def simulate_seeds(s: Scenario, seeds: Sequence[int], neurons: Callable[[], tuple[Any, Any]],
+                   base_dir: str | Path | None = None) -> list[dict[str, np.ndarray]]:
+    """Full time series of the scenario with each seed, with the neuron pair ``neurons()``.
+
+    With the model camera all seeds run in one lockstep batch (the neurons broadcast over it); a
+    run reproduces :func:`snpd.experiment.run_scenario` with that seed. The rendered camera runs
+    seed by seed.
+    """
+    seeds = [int(b) for b in seeds]
+    if not seeds:
+        raise ParameterError("seeds", seeds, "need at least one seed")
+    if s.camera_kind != "model":
+        out = []
+        for b in seeds:
+            nx, ny = neurons()
+            out.append(run_scenario(replace(s, seed=b), base_dir, FormationController(s.controller, nx, ny)))
+        return out
+    path = make_path(s.path, base_dir)
+    rel0 = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
+    fol0 = np.broadcast_to(world_pose(np.asarray(path.initial_pose), rel0), (len(seeds),) + rel0.shape)
+    camera = BatchModelCamera([s.camera] * len(seeds), [np.random.default_rng(b) for b in seeds])
+    nx, ny = neurons()
+    series = simulate(path, fol0, FormationController(s.controller, nx, ny), camera, s.duration, s.camera.rate, s.robot)
+    return [{k: (v if k in ("t", "leader_cmd") else v[:, i]) for k, v in series.items()} for i in range(len(seeds))]
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    """First time after which ``err`` stays under ``threshold`` to the end; None if it ends above."""
+    above = np.flatnonzero(~(err < threshold))
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == t.size - 1:
+        return None
+    return float(t[above[-1] + 1])
+
+
+def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(metrics of the table, summary of snpd.experiment.summarize)`` of one run (first follower)."""
+    summary = summarize(series, s)
+    t = series["t"]
+    err = np.hypot(series["e_x_true"][:, 0], series["e_y_true"][:, 0])
+    v, w = series["v"][:, 0], series["w"][:, 0]
+    d = s.controller.d
+    late = t >= min(10.0, t[-1])
+    m = {
+        "rms_all": summary["rms_error_m"]["all"],
+        "rms_last_10s": summary["rms_error_m"]["last_10s"],
+        "max_after_10s": float(np.max(err[late])),
+        "settling_time": settling_time(t, err, s.metrics.converged_error),
+        "saturation": summary["saturation_fraction"]["all"],
+        "effort": float(np.mean(v ** 2 + (d * w) ** 2)),
+        "variation": float(np.mean(np.abs(np.diff(v)) + d * np.abs(np.diff(w))) * s.camera.rate) if t.size > 1 else 0.0,
+        "failure_time": summary["failure_time_s"],
+        "final_weights": summary["final_weights"],
+    }
+    return m, summary
+
+
+def aggregate(values: Sequence[float | None], confidence: float = 0.95) -> dict[str, Any]:
+    """Mean and Student-t interval half-width of the defined values; ``n`` of them, ``n_total``."""
+    x = np.array([v for v in values if v is not None], dtype=float)
+    out: dict[str, Any] = {"n": int(x.size), "n_total": len(values), "mean": None, "ci95": None,
+                           "min": None, "max": None}
+    if x.size:
+        out.update(mean=float(x.mean()), min=float(x.min()), max=float(x.max()))
+        if x.size > 1:
+            out["ci95"] = float(t_quantile(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
+    return out
+
+
+def _cell(a: dict[str, Any], scale: float, key: str) -> str:
+    if a["n"] == 0:
+        return "never" if key in ("failure_time", "settling_time") else "-"
+    mean = a["mean"] * scale
+    prec = 2 if abs(mean) < 10 else 1
+    txt = f"{mean:.{prec}f}" + ("" if a["ci95"] is None else f" ± {a['ci95'] * scale:.{prec}f}")
+    if a["n"] < a["n_total"]:
+        txt += f" ({a['n']}/{a['n_total']})"
+    return txt
+
+
+def markdown_table(agg: dict[str, dict[str, Any]]) -> str:
+    """One row per controller; each cell mean ± 95 % CI over seeds; ``(n/N)`` where a metric is
+    defined in only n of N runs (settling: runs that settle; failure time: runs that fail)."""
+    head = ["controller"] + [m[1] for m in METRICS] + ["failed runs"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, a in agg.items():
+        cells = [LABELS.get(name, name)] + [_cell(a[key], scale, key) for key, _, scale in METRICS]
+        cells.append(f"{a['failure_time']['n']}/{a['failure_time']['n_total']}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, agg: dict[str, dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["controller", "metric", "n", "n_total", "mean", "ci95", "min", "max"])
+        for name, a in agg.items():
+            for key, _, _ in METRICS:
+                r = a[key]
+                wr.writerow([name, key, r["n"], r["n_total"]] + ["" if r[k] is None else f"{r[k]:.6g}" for k in ("mean", "ci95", "min", "max")])
+
+
+def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tuple(range(20)),
+            controllers: Sequence[str] = CONTROLLERS, base_dir: str | Path | None = None,
+            progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run every controller on ``s`` with every seed; write (if ``out_dir``) ``table.md``,
+    ``table.csv``, ``runs.csv`` (one row per controller and seed), ``summary.json``, ``config.yaml``
+    and Figs 5-7 of the first seed overlaid. Returns the summary."""
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise ParameterError("controllers", name, f"unknown; known: {', '.join(CONTROLLERS)}")
+    order = list(controllers)
+    if "pd_converged" in order and "regularized" not in order:
+        order.insert(0, "regularized")
+    order.sort(key=lambda n: 0 if n == "regularized" else 1)  # its final gains seed pd_converged
+    per_run: dict[str, list[dict[str, Any]]] = {}
+    first: dict[str, tuple[dict[str, np.ndarray], dict[str, Any]]] = {}
+    converged = None
+    for name in order:
+        if progress:
+            progress(name)
+        series = simulate_seeds(s, seeds, lambda: _neuron_pair(name, s, len(seeds), converged), base_dir)
+        rows = []
+        for i, ser in enumerate(series):
+            m, summary = run_metrics(ser, s)
+            rows.append(m)
+            if i == 0:
+                first[name] = (ser, summary)
+        per_run[name] = rows
+        if name == "regularized":
+            converged = np.mean([[r["final_weights"]["x"], r["final_weights"]["y"]] for r in rows], axis=0)
+    keys = [k for k, _, _ in METRICS]
+    agg = {n: {k: aggregate([r[k] for r in per_run[n]]) for k in keys} for n in CONTROLLERS if n in per_run}
+    result = {
+        "seeds": [int(b) for b in seeds],
+        "duration_s": s.duration,
+        "camera_noise": {"xy": s.camera.noise_xy, "theta": s.camera.noise_theta},
+        "hand_tuned_gains": list(HAND_TUNED),
+        "gradient_eta": GRADIENT_ETA,
+        "converged_gains": None if converged is None else {"x": converged[0].tolist(), "y": converged[1].tolist()},
+        "labels": {n: LABELS[n] for n in agg},
+        "metrics": agg,
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+        (out / "table.md").write_text(markdown_table(agg) + "\n")
+        _write_csv(out / "table.csv", agg)
+        with (out / "runs.csv").open("w", newline="") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(["controller", "seed"] + keys + ["final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y"])
+            for n in agg:
+                for b, r in zip(seeds, per_run[n]):
+                    fw = r["final_weights"]
+                    wr.writerow([n, b] + ["" if r[k] is None else f"{r[k]:.6g}" for k in keys]
+                                + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
+        (out / "config.yaml").write_text(dump_yaml(s))
+        figs = {LABELS[n] if n not in ("regularized", "unregularized") else n: first[n] for n in CONTROLLERS if n in first}
+        write_figures(figs, out, (s.controller.limits.v_max, s.controller.limits.w_max), s.metrics)
+    return result
+
+
+def tune_fixed_pd(s: Scenario, seeds: Sequence[int], kp: Sequence[float], kd: Sequence[float]) -> list[dict[str, Any]]:
+    """The tuning sweep of the hand-tuned PD: mean metrics over ``seeds`` for every (kp, kd)."""
+    rows = []
+    for p in kp:
+        for dgain in kd:
+            ms = [run_metrics(ser, s)[0] for ser in simulate_seeds(s, seeds, lambda: (FixedPD(p, dgain), FixedPD(p, dgain)))]
+            rows.append({"kp": p, "kd": dgain, **{k: aggregate([m[k] for m in ms]) for k, _, _ in METRICS}})
+    return rows
+
+
+def tune_gradient(s: Scenario, seeds: Sequence[int], etas: Sequence[float]) -> list[dict[str, Any]]:
+    """The tuning sweep of the gradient-trained PD's learning rate."""
+    rows = []
+    for eta in etas:
+        ms = [run_metrics(ser, s)[0] for ser in simulate_seeds(s, seeds, lambda: (GradientNeuronPD(eta), GradientNeuronPD(eta)))]
+        rows.append({"eta": eta, **{k: aggregate([m[k] for m in ms]) for k, _, _ in METRICS},
+                     "final_w1_x": float(np.mean([m["final_weights"]["x"][0] for m in ms]))})
+    return rows
