@@ -1,0 +1,52 @@
+"""``snpd compare``: the SNPD against its baselines over many seeds (see :mod:`snpd.compare`).
+
+``register(subparsers)`` adds the subcommand; the handler returns 0, and raises
+:class:`~snpd.errors.ParameterError` on bad input (``snpd.cli.main`` turns it into exit code 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from snpd.errors import ParameterError
+
+__all__ = ["register", "cmd_compare"]
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from snpd.compare import compare, markdown_table
+    from snpd.config import load_scenario
+
+    if not isinstance(args.seeds, int) or args.seeds < 1:
+        raise ParameterError("--seeds", args.seeds, "must be an integer >= 1")
+    overrides: dict = {}
+    if args.duration is not None:
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise ParameterError("--duration", args.duration, "must be a finite number of seconds > 0")
+        overrides["duration"] = args.duration
+    scenario = load_scenario(args.config, overrides)
+    base = Path(args.config).parent if args.config else None
+    seeds = list(range(scenario.seed, scenario.seed + args.seeds))
+    print(f"snpd compare: {scenario.duration:g} s, seeds {seeds[0]}..{seeds[-1]}, camera '{scenario.camera_kind}' "
+          f"-> {args.out}")
+    result = compare(scenario, args.out, seeds, base_dir=base, progress=lambda name: print(f"  running {name}", flush=True))
+    print(markdown_table(result["metrics"]))
+    print(f"\nwrote {args.out}/table.md, table.csv, runs.csv, summary.json, config.yaml and fig5-7")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "compare", help="the SNPD against fixed-gain PD, a gradient-trained neuron PD and an SNPID, over seeds",
+        description="Run the scenario (the paper's by default) with the regularized and unregularized SNPD, "
+        "a hand-tuned fixed PD, a fixed PD with the SNPD's final gains, a gradient-trained neuron PD and an "
+        "EKF-trained SNPID, each over the same seeds; write a table (mean and 95 %% interval), per-run rows, "
+        "summary.json and overlaid Figs 5-7 of the first seed.",
+    )
+    p.add_argument("--config", help="YAML file overriding any scenario parameter (its seed is the first seed)")
+    p.add_argument("--seeds", type=int, default=20, help="number of seeds (default 20)")
+    p.add_argument("--duration", type=float, help="seconds to simulate (default: the scenario's, 50)")
+    p.add_argument("--out", default="runs/compare", help="output folder (default: runs/compare)")
+    p.set_defaults(func=cmd_compare)
