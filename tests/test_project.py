@@ -24,13 +24,13 @@ def test_readme_begins_with_two_commands_and_ci_runs_the_test_one():
 # layer order of DESIGN.md: a module may import only modules at its own level or below
 # cli sits on top: it dispatches to every command, the ROS bringup included (which starts the
 # nodes as processes); the ROS nodes never import it
-LAYERS = ["errors", "neuron", "formation", "shapes", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "sweep", "ros", "cli"]
+LAYERS = ["errors", "neuron", "baselines", "formation", "shapes", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "compare", "disturbance", "sweep", "ros", "cli"]
 CORE = {"neuron", "formation", "vision", "sim"}
 
 
 def _layer(module: str) -> str:
     part = module.split(".")[1] if module.startswith("snpd.") else module
-    return {"cli_vision": "cli", "cli_ros": "cli"}.get(part, part)
+    return {"cli_vision": "cli", "cli_ros": "cli", "cli_compare": "cli"}.get(part, part)
 
 
 def test_import_layering():

@@ -97,8 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--chunk", type=int, default=500, help="runs per lockstep batch / task (default 500)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
-    from snpd import cli_ros, cli_vision  # neither imports rclpy or OpenCV until a command runs
+    from snpd import cli_compare, cli_ros, cli_vision  # none imports rclpy or OpenCV until a command runs
 
+    cli_compare.register(sub)
     cli_vision.register(sub)
     cli_ros.register(sub)
     return parser
