@@ -135,7 +135,12 @@ def _build(cls: type, data: dict[str, Any], path: str) -> Any:
     except ParameterError as exc:
         name = exc.name
         leaf = name.rsplit(".", 1)[-1]
-        full = f"{prefix}{leaf}" if leaf in names else (name if not path or name.startswith(path) else f"{prefix}{name}")
+        if not path or name.startswith(path):
+            full = name  # already a full key path
+        elif leaf in names:
+            full = f"{prefix}{leaf}"  # a field of this mapping, named by the class itself
+        else:
+            full = f"{prefix}{name}"
         raise ConfigError(full, exc.value, exc.reason) from exc
 
 

@@ -1,0 +1,131 @@
+"""The paper's argument for the camera (Sec. 4, Sec. 6) as an experiment: a wheel slips.
+
+The same scenario runs twice with the same seed and the same disturbance — a follower's wheel
+spinning without grip for a few seconds — once with poses from the overhead camera and once from
+each robot's wheel odometry. Odometry integrates the encoders, which keep turning while the robot
+does not move as they say: it believes the formation is held while the true error stays large.
+The camera sees the true poses and the loop recovers.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from snpd.config import dump_yaml  # noqa: E402
+from snpd.errors import ParameterError  # noqa: E402
+from snpd.experiment import Scenario, run_scenario, summarize, write_run  # noqa: E402
+
+__all__ = ["DEFAULT_DISTURBANCE", "run_disturbance", "disturbance_metrics"]
+
+# chosen: the first follower's right tyre spins without grip for 3 s, 20 s into the run (after the
+# formation has settled), and 60 s in all, so that recovery (or its absence) is seen for 37 s
+DEFAULT_DISTURBANCE = {"robot": 1, "wheel": "right", "start": 20.0, "duration": 3.0, "slip": 1.0}
+DEFAULT_DURATION = 60.0
+
+
+def disturbance_metrics(series: dict[str, np.ndarray], dist: dict[str, Any], settle: float = 5.0) -> dict[str, Any]:
+    """Errors of follower ``robot`` after the disturbance: true (ground truth) and believed (what the
+    controller measured), RMS from ``settle`` s after its end to the end of the run."""
+    t = series["t"]
+    j = int(dist.get("robot", 1)) - 1
+    end = float(dist["start"]) + float(dist["duration"])
+    true = np.hypot(series["e_x_true"][:, j], series["e_y_true"][:, j])
+    believed = np.hypot(series["e_x"][:, j], series["e_y"][:, j])
+    after = t >= end + settle
+    before = (t >= float(dist["start"]) - 5.0) & (t < float(dist["start"]))
+
+    def rms(e, sel):
+        return float(np.sqrt(np.nanmean(e[sel] ** 2))) if sel.any() else None
+
+    return {
+        "follower": j + 1,
+        "window_s": [end + settle, float(t[-1])],
+        "true_rms_after_m": rms(true, after),
+        "believed_rms_after_m": rms(believed, after),
+        "true_rms_before_m": rms(true, before),
+        "true_max_m": float(np.nanmax(true[t >= float(dist["start"])])),
+        "true_final_m": float(true[-1]),
+        "believed_final_m": float(believed[np.isfinite(believed)][-1]),
+    }
+
+
+def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run the camera and the odometry variants; write both run folders, the figure and summary.json."""
+    if not scenario.disturbances:
+        scenario = replace(scenario, disturbances=(dict(DEFAULT_DISTURBANCE),))
+    if scenario.camera_kind == "odometry":
+        raise ParameterError("camera_kind", "odometry", "the camera variant needs 'model' or 'render'")
+    dist = scenario.disturbances[0]
+    out = Path(out_dir)
+    variants = {"camera": scenario, "odometry": replace(scenario, camera_kind="odometry")}
+    runs, top = {}, {}
+    for label, s in variants.items():
+        series = run_scenario(s, base_dir)
+        summary = summarize(series, s)
+        summary["disturbance"] = disturbance_metrics(series, dist)
+        write_run(out / label, series, summary, dump_yaml(s))
+        runs[label] = series
+        top[label] = summary
+    cam, odo = top["camera"]["disturbance"], top["odometry"]["disturbance"]
+    ratio = odo["true_rms_after_m"] / cam["true_rms_after_m"] if cam["true_rms_after_m"] else None
+    top["odometry_over_camera_true_rms_after"] = ratio
+    top["disturbances"] = list(scenario.disturbances)
+    plot_disturbance(runs, scenario, out / "disturbance.png", ratio)
+    (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
+    return top
+
+
+def plot_disturbance(runs: dict[str, dict[str, np.ndarray]], s: Scenario, path: Path, ratio: float | None) -> Path:
+    dist = s.disturbances[0]
+    j = int(dist.get("robot", 1)) - 1
+    t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
+    colors = {"camera": "tab:blue", "odometry": "tab:orange"}
+    fig = plt.figure(figsize=(12, 7.5))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.6, 1])
+    ax_true, ax_bel, ax_xy = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[:, 1])
+    for label, series in runs.items():
+        t = series["t"]
+        c = colors[label]
+        ax_true.semilogy(t, np.hypot(series["e_x_true"][:, j], series["e_y_true"][:, j]), color=c, lw=1, label=f"poses from {label}")
+        ax_bel.semilogy(t, np.hypot(series["e_x"][:, j], series["e_y"][:, j]), color=c, lw=1, label=f"poses from {label}")
+        ax_xy.plot(series["follower_pose"][:, j, 0], series["follower_pose"][:, j, 1], color=c, lw=1.2,
+                   label=f"{label} run: true path")
+        if label == "odometry":
+            ax_xy.plot(series["follower_odom"][:, j, 0], series["follower_odom"][:, j, 1], color=c, lw=1.2, ls="--",
+                       label="odometry run: where odometry believes it is")
+    lead = runs["camera"]["leader_pose"]
+    ax_xy.plot(lead[:, 0], lead[:, 1], color="k", lw=1, label="leader")
+    for ax in (ax_true, ax_bel):
+        ax.axvspan(t0, t1, color="red", alpha=0.15, label="wheel slipping")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(1e-4, 5)
+    ax_true.set_title("true formation error (ground truth)")
+    ax_bel.set_title("formation error the controller believes (its measurements)")
+    ax_true.set_ylabel("error norm [m]")
+    ax_bel.set_ylabel("error norm [m]")
+    ax_bel.set_xlabel("time [s]")
+    ax_true.legend(fontsize=8, loc="upper left")
+    ax_xy.set_aspect("equal")
+    ax_xy.grid(alpha=0.3)
+    ax_xy.set_xlabel("x [m]")
+    ax_xy.set_ylabel("y [m]")
+    ax_xy.legend(fontsize=7, loc="best")
+    ax_xy.set_title(f"follower {j + 1} on the floor")
+    wheel = dist.get("wheel", "right")
+    extra = f"; odometry's true error after it is {ratio:.0f}x the camera's" if ratio else ""
+    fig.suptitle(f"Follower {j + 1}'s {wheel} wheel slips ({100 * float(dist.get('slip', 1.0)):.0f} %) from "
+                 f"{t0:g} to {t1:g} s{extra}")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path

@@ -1,0 +1,63 @@
+"""Wheel slip in the twin, wheel odometry, and the camera-vs-odometry experiment (paper Secs. 4, 6)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from snpd.cli import main
+from snpd.config import ConfigError, scenario_from_dict
+from snpd.disturbance import run_disturbance
+from snpd.experiment import run_scenario
+
+SLIP = {"robot": 1, "wheel": "right", "start": 12.0, "duration": 3.0, "slip": 1.0}
+
+
+def test_odometry_without_slip_tracks_truth():
+    s = scenario_from_dict({"duration": 10.0, "camera_kind": "odometry"})
+    out = run_scenario(s)
+    # encoders and ground agree: odometry is the true pose (to round-off), delivered one frame late
+    np.testing.assert_allclose(out["follower_odom"], out["follower_pose"], atol=1e-12)
+    np.testing.assert_allclose(out["follower_meas"][1:, 0], out["follower_odom"][:-1, 0], atol=1e-12)
+
+
+def test_slip_moves_the_truth_but_not_the_odometry():
+    s = scenario_from_dict({"duration": 16.0, "camera_kind": "odometry", "disturbances": [SLIP]})
+    out = run_scenario(s)
+    t = out["t"]
+    gap = np.hypot(*(out["follower_odom"][:, 0, :2] - out["follower_pose"][:, 0, :2]).T)
+    assert np.all(gap[t < 12.0] < 1e-9)
+    assert gap[-1] > 0.05  # the odometry is off for good after the slip
+
+
+def test_camera_recovers_odometry_does_not(tmp_path):
+    s = scenario_from_dict({"duration": 40.0, "disturbances": [SLIP]})
+    top = run_disturbance(s, tmp_path / "d")
+    cam, odo = top["camera"]["disturbance"], top["odometry"]["disturbance"]
+    assert odo["believed_rms_after_m"] < 0.01  # odometry believes it is in formation ...
+    assert odo["true_rms_after_m"] > 0.1  # ... while it is not
+    assert cam["true_rms_after_m"] < 0.05 and abs(cam["believed_rms_after_m"] - cam["true_rms_after_m"]) < 0.01
+    assert top["odometry_over_camera_true_rms_after"] >= 5.0
+
+
+@pytest.mark.parametrize("dist, name", [
+    ({**SLIP, "robot": 7}, "disturbances[0].robot"),
+    ({**SLIP, "wheel": "front"}, "disturbances[0].wheel"),
+    ({**SLIP, "slip": 1.5}, "disturbances[0].slip"),
+    ({**SLIP, "duration": -1}, "disturbances[0].duration"),
+    ({**SLIP, "when": 3}, "disturbances[0].when"),
+])
+def test_bad_disturbances(dist, name):
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"disturbances": [dist]})
+    assert info.value.name == name
+
+
+def test_cli_disturbance(tmp_path, capsys):
+    cfg = tmp_path / "d.yaml"
+    cfg.write_text("duration: 30\ndisturbances:\n  - {robot: 1, wheel: left, start: 10, duration: 2, slip: 0.8}\n")
+    assert main(["experiment", "disturbance", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 0
+    top = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert top["disturbances"][0]["wheel"] == "left"
+    assert (tmp_path / "o" / "disturbance.png").read_bytes()[:4] == b"\x89PNG"
+    assert "odometry / camera" in capsys.readouterr().out
