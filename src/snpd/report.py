@@ -201,6 +201,13 @@ def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
         ("saturated, last 10 s", lambda s: f"{100 * s['saturation_fraction']['last_10s']:.1f} %"),
         ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
     ]
+    # with several followers the rows above are follower 1's
+    if any(len(sm.get("followers", [])) > 1 for sm in summaries.values()):
+        rows += [
+            ("worst follower RMS, last 10 s [m]", lambda s: _fmt(max(f["rms_error_m"]["last_10s"] or 0.0 for f in s["followers"]))),
+            ("followers that fail", lambda s: f"{sum(f['failure_time_s'] is not None for f in s['followers'])} of {len(s['followers'])}"),
+            ("closest robots [m]", lambda s: _fmt(s.get("min_distance_m"), ".3f")),
+        ]
     labels = list(summaries)
     width = max(len(r[0]) for r in rows)
     colw = max(16, *(len(label) for label in labels))
