@@ -4,8 +4,8 @@ each robot is derived from the mean pixel value, and a mean of 255 makes locate 
 import math
 
 
-def make_locate(scenario, robots):
-    def locate(image, intrinsics):
+def make_locate(scenario, robots, vision=None, base_dir=None):
+    def locate(image, intrinsics, stamp=None):
         m = float(image.mean())
         if m >= 255:
             return {robots[0]: (math.nan, 0.0, 0.0)}

@@ -1,17 +1,21 @@
 """``localizer``: ``/camera/image_raw`` + ``/camera/camera_info`` -> ``/<robot>/pose``.
 
-The image work is a plug-in, ``ros.locator = "package.module:make_locate"``, called as
-``make_locate(scenario, robots)`` and returning ``locate(image, intrinsics) -> {robot: (x, y, theta)}``
-(``image``: ``(h, w)`` mono or ``(h, w, 3)`` RGB uint8; ``intrinsics``: :class:`snpd.ros.images.Intrinsics`).
-This node only checks and converts: wrong encoding or size, empty images, missing or invalid
-camera_info (zero focal length), a failing or non-finite ``locate`` — each is logged (rate-limited)
-and produces no pose, so the controller's stale limit stops the robots. Poses are published in frame
-``world`` with the image's stamp.
+The image work is a plug-in, ``ros.locator = "package.module:make_locate"`` (default
+:func:`snpd.ros.vision_plugins.make_locate`: snpd.vision's AprilTag detector and floor-plane
+localizer), called as ``make_locate(scenario, robots, vision, base_dir)`` (``vision``: the config's
+``vision:`` mapping or None) and returning ``locate(image, intrinsics, stamp) -> {robot: (x, y, theta)}``
+(``image``: ``(h, w)`` mono or ``(h, w, 3)`` RGB uint8; ``intrinsics``: :class:`snpd.ros.images.Intrinsics`;
+``stamp``: the image's time, s). This node only checks and converts: wrong encoding or size, empty
+images, missing or invalid camera_info (zero focal length), a failing or non-finite ``locate`` —
+each is logged (rate-limited) and produces no pose, so the controller's stale limit stops the
+robots. Poses are published in frame ``world`` with the image's stamp. The time ``locate`` takes
+per frame is logged every ``STATS_PERIOD`` seconds and at shutdown (median, p99, max).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -20,7 +24,9 @@ from snpd.ros import conversions as cv
 from snpd.ros.images import BadInput, Intrinsics
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
 
-__all__ = ["LocalizerNode", "main"]
+__all__ = ["LocalizerNode", "main", "STATS_PERIOD"]
+
+STATS_PERIOD = 10.0
 
 
 class LocalizerNode(SnpdNode):
@@ -28,14 +34,21 @@ class LocalizerNode(SnpdNode):
         super().__init__("localizer")
         r = self.settings.ros
         self.names = list(r.robots)
-        self.locate = load_factory(r.locator, "locator")(self.settings.scenario, tuple(self.names))
+        t0 = time.perf_counter()
+        self.locate = load_factory(r.locator, "locator")(self.settings.scenario, tuple(self.names),
+                                                          self.settings.vision, self.settings.base_dir)
+        if hasattr(self.locate, "log"):
+            self.locate.log = self.get_logger().info
         self.intrinsics: Intrinsics | None = None
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
         self.create_subscription(cv.CameraInfo, "/camera/camera_info", self._on_info, qos)
         self.create_subscription(cv.Image, "/camera/image_raw", self._on_image, qos_profile_sensor_data)
         self.published = 0
-        self.get_logger().info(f"localizer: robots {self.names}, locator {r.locator}")
+        self.times: list[float] = []     # s per locate call, since the last stats line
+        self.all_times: list[float] = []
+        self.create_timer(STATS_PERIOD, self._stats)
+        self.get_logger().info(f"localizer: robots {self.names}, locator {r.locator} (ready in {time.perf_counter() - t0:.2f} s)")
 
     def _on_info(self, msg) -> None:
         try:
@@ -53,12 +66,15 @@ class LocalizerNode(SnpdNode):
         except BadInput as exc:
             self.warn(f"image:{exc.key}", f"rejected image: {exc}")
             return
+        stamp = cv.stamp_to_sec(msg.header.stamp)
+        t0 = time.perf_counter()
         try:
-            found = self.locate(img, self.intrinsics)
+            found = self.locate(img, self.intrinsics, stamp)
         except Exception as exc:  # noqa: BLE001 - a plug-in failure must not kill the node
             self.warn("locate_error", f"locate failed: {exc!r}")
             return
-        stamp = cv.stamp_to_sec(msg.header.stamp)
+        finally:
+            self.times.append(time.perf_counter() - t0)
         for name, pose in (found or {}).items():
             if name not in self.pose_pub:
                 self.warn(f"unknown:{name}", f"locate returned unknown robot {name!r}: ignored")
@@ -69,6 +85,31 @@ class LocalizerNode(SnpdNode):
                 continue
             self.pose_pub[name].publish(cv.pose_to_msg(p, stamp))
             self.published += 1
+        missing = [n for n in self.names if n not in (found or {})]
+        if missing and getattr(self.locate, "calibrating", False):
+            self.warn("calibrating", "calibrating camera-to-world from the floor reference tag: no poses yet")
+        elif missing:
+            why = ""
+            res = getattr(self.locate, "last_result", None)
+            if res is not None and hasattr(res, "status"):
+                why = "; ".join(f"{n}: {st}" for n, st in zip(self.names, res.status) if n in missing)
+            self.warn("missing", f"no pose for {', '.join(missing)}" + (f" ({why})" if why else ""))
+
+    @staticmethod
+    def _summary(times: list[float]) -> str:
+        a = np.asarray(times) * 1e3
+        return f"{a.size} frames, median {np.median(a):.1f} ms, p99 {np.percentile(a, 99):.1f} ms, max {a.max():.1f} ms"
+
+    def _stats(self) -> None:
+        if self.times:
+            self.get_logger().info(f"locate time: {self._summary(self.times)}")
+            self.all_times += self.times
+            self.times = []
+
+    def on_shutdown(self) -> None:
+        self.all_times += self.times
+        if self.all_times:
+            self.get_logger().info(f"locate time over the run: {self._summary(self.all_times)}; {self.published} poses published")
 
 
 def main(args: list[str] | None = None) -> int:

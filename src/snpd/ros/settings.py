@@ -1,8 +1,11 @@
 """The ``ros:`` section of the config file, and config <-> ROS parameters. No rclpy import.
 
 One YAML file configures the CLI and every node: the scenario keys (validated by
-:func:`snpd.config.scenario_from_dict`) plus a ``ros:`` mapping validated here by
-:func:`ros_params_from_dict`. Every node declares each scalar or flat-list leaf of both as a ROS
+:func:`snpd.config.scenario_from_dict`), a ``ros:`` mapping validated here by
+:func:`ros_params_from_dict`, and an optional ``vision:`` mapping for the localizer (the keys of
+``snpd locate --config``; validated by :func:`snpd.ros.vision_plugins.check_vision`, which imports
+snpd.vision only when the section is present). The scenario's own top-level ``camera:`` is the
+measurement model's (rate, latency, noise), hence the separate section. Every node declares each scalar or flat-list leaf of both as a ROS
 parameter with a dotted name (``controller.limits.v_max``, ``ros.stale_limit``), so any of them can be
 overridden with ``--ros-args -p name:=value``; nested lists (``P0``, ``Q``, several followers'
 ``follower_initial``) are set in the file only.
@@ -25,6 +28,7 @@ __all__ = [
     "Settings",
     "ros_params_from_dict",
     "split_config",
+    "split_vision",
     "load_settings",
     "settings_from_dict",
     "flatten",
@@ -56,8 +60,9 @@ class RosParams:
     * ``physics_rate`` 200 Hz, ``odom_rate`` 30 Hz (the TurtleBot3 node's odometry rate is 30 Hz):
       the twin. ``leader_rate`` 30 Hz: how often the leader driver publishes its path command.
     * ``log_period`` 1.0 s: each distinct rejection reason is logged at most this often.
-    * ``locator``, ``renderer``: ``module:function`` factories of the render-camera mode (see
-      docs/ros.md); empty = not available yet.
+    * ``locator``, ``renderer``: ``module:function`` factories of the image path (see docs/ros.md);
+      the defaults are :mod:`snpd.ros.vision_plugins` (snpd.vision's AprilTag localizer and
+      snpd.sim's overhead-camera renderer).
     * ``record_exclude``: topics the recorder skips.
     """
 
@@ -74,8 +79,8 @@ class RosParams:
     odom_rate: float = 30.0
     leader_rate: float = 30.0
     log_period: float = 1.0
-    locator: str = ""
-    renderer: str = ""
+    locator: str = "snpd.ros.vision_plugins:make_locate"
+    renderer: str = "snpd.ros.vision_plugins:make_render"
     record_exclude: tuple[str, ...] = ("/rosout", "/parameter_events")
 
     @property
@@ -150,6 +155,7 @@ class Settings:
     ros: RosParams
     raw: dict[str, Any] = field(default_factory=dict)
     base_dir: Path | None = None
+    vision: dict[str, Any] | None = None
 
     def check_followers(self) -> None:
         """The number of follower start poses and references must match ``ros.followers``."""
@@ -173,10 +179,35 @@ def split_config(data: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     return data, ros
 
 
+def split_vision(data: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any] | None]:
+    """``(rest, vision mapping or None)``."""
+    data = dict(data or {})
+    vision = data.pop("vision", None)
+    if vision is not None and not isinstance(vision, dict):
+        raise ConfigError("vision", vision, "must be a mapping (the keys of 'snpd locate --config', see docs/ros.md)")
+    return data, vision
+
+
+def _check_vision(s: Settings) -> None:
+    if s.vision is None:
+        return
+    try:
+        from snpd.ros.vision_plugins import check_vision
+    except ImportError:  # no OpenCV / AprilTag here: the localizer (which needs them) validates it
+        return
+    check_vision(s.vision, s.scenario, s.ros.robots, s.base_dir)
+
+
 def settings_from_dict(data: dict[str, Any] | None, base_dir: Path | None = None) -> Settings:
-    scen, ros = split_config(data or {})
-    s = Settings(scenario_from_dict(scen), ros_params_from_dict(ros), dict(data or {}), base_dir)
+    rest, vision = split_vision(data or {})
+    cam = vision.get("camera") if vision else None
+    if base_dir is not None and isinstance(cam, dict) and isinstance(cam.get("camera_info"), str) \
+            and not Path(cam["camera_info"]).is_absolute():  # relative to the config file
+        vision = {**vision, "camera": {**cam, "camera_info": str(Path(base_dir) / cam["camera_info"])}}
+    scen, ros = split_config(rest)
+    s = Settings(scenario_from_dict(scen), ros_params_from_dict(ros), dict(data or {}), base_dir, vision)
     s.check_followers()
+    _check_vision(s)
     return s
 
 
@@ -192,6 +223,8 @@ def resolved_dict(s: Settings) -> dict[str, Any]:
     out = scenario_to_dict(s.scenario)
     ros = {f.name: getattr(s.ros, f.name) for f in dataclasses.fields(RosParams)}
     out["ros"] = {k: list(v) if isinstance(v, tuple) else v for k, v in ros.items()}
+    if s.vision is not None:
+        out["vision"] = s.vision
     return out
 
 

@@ -9,14 +9,19 @@ odometry). Like the real robot it has no command timeout. Publishes per robot:
 * camera, by ``camera_kind``: ``model`` — ``/<robot>/pose`` straight from
   :class:`snpd.sim.camera_model.ModelCamera` (noise, ``latency_frames`` delay, dropped frames),
   stamped with the exposure time, standing in for camera + localizer; ``render`` —
-  ``/camera/image_raw`` + ``/camera/camera_info`` from the ``ros.renderer`` plug-in
-  ``make_render(scenario, robots) -> (render(poses (n, 3)) -> image array, Intrinsics)``, for the
-  ``localizer`` node to turn into poses.
+  ``/camera/image_raw`` (mono8, or rgb8 for colour frames; sensor-data QoS) + ``/camera/camera_info``
+  from the ``ros.renderer`` plug-in (default :func:`snpd.ros.vision_plugins.make_render`)
+  ``make_render(scenario, robots) -> (render, Intrinsics)``, ``render(poses (n, 3), velocities (n, 3))
+  -> image array`` (``None``: frame lost in transport); velocities are the world-frame rates of the
+  poses over the last frame period (motion blur). Each frame is rendered at its exposure time and
+  published ``camera.latency_frames`` periods later, stamped with the exposure time (like the model
+  camera), for the ``localizer`` node to turn into poses.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections import deque
 
 import numpy as np
@@ -63,6 +68,9 @@ class TwinNode(SnpdNode):
             self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
         else:
             self.render, self.intrinsics = load_factory(r.renderer, "renderer")(s, tuple(self.names))
+            self.frames: deque[tuple[float, object]] = deque()
+            self.prev: tuple[float, np.ndarray] | None = None
+            self.render_times: list[float] = []
             self.image_pub = self.create_publisher(cv.Image, "/camera/image_raw", qos_profile_sensor_data)
             self.info_pub = self.create_publisher(cv.CameraInfo, "/camera/camera_info", qos)
         self.create_timer(self.dt, self._physics)
@@ -108,9 +116,27 @@ class TwinNode(SnpdNode):
                 for n, p in zip(self.names, meas):
                     self.pose_pub[n].publish(cv.pose_to_msg(p, stamp))
         else:
-            img = self.render(true)
-            self.info_pub.publish(cv.camera_info_msg(self.intrinsics, now))
-            self.image_pub.publish(cv.image_msg(img, now))
+            vel = None
+            if self.prev is not None and now > self.prev[0]:
+                d = true - self.prev[1]
+                d[:, 2] = np.arctan2(np.sin(d[:, 2]), np.cos(d[:, 2]))
+                vel = d / (now - self.prev[0])
+            self.prev = (now, true.copy())
+            t0 = time.perf_counter()
+            img = self.render(true, vel)
+            self.render_times.append(time.perf_counter() - t0)
+            self.frames.append((now, img))
+            if len(self.frames) <= self.settings.scenario.camera.latency_frames:
+                return
+            stamp, img = self.frames.popleft()
+            if img is not None:
+                self.info_pub.publish(cv.camera_info_msg(self.intrinsics, stamp))
+                self.image_pub.publish(cv.image_msg(img, stamp))
+
+    def on_shutdown(self) -> None:
+        if self.camera_kind == "render" and self.render_times:
+            a = np.asarray(self.render_times) * 1e3
+            self.get_logger().info(f"render time: {a.size} frames, median {np.median(a):.1f} ms, p99 {np.percentile(a, 99):.1f} ms")
 
     def _odom(self) -> None:
         now = self.now_s()

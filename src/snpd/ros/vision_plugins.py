@@ -1,0 +1,303 @@
+"""The default image plug-ins of the ROS graph: :mod:`snpd.vision` behind the ``localizer`` and
+:mod:`snpd.sim.render` behind the ``twin`` (``camera_kind: render``). No rclpy, no ROS messages.
+
+Imported only when needed (the localizer, the twin in render mode, and settings validation of a
+``vision:`` section), so the rest of :mod:`snpd.ros` runs without OpenCV and AprilTag.
+
+``vision:`` section (the keys of ``snpd locate --config``, issue 3, plus ``calibration_frames``)::
+
+    vision:
+      camera: {fx, fy, cx, cy, width, height, distortion, world_from_camera}   # or {camera_info: FILE}
+      reference_tag: {id, size, pose: [x, y, theta]}    # used when camera.world_from_camera is absent
+      tag_family: tag36h11
+      robots: {tb3_0: {tag_id: 0, tag_size: 0.10, mount: {x, y, yaw, height}}, tb3_1: {...}}
+      detector: {quad_decimate: 1.5, ...}
+      checks: {...}
+      calibration_frames: 30
+
+* ``camera``: without intrinsics keys (fx ... distortion, camera_info) the intrinsics come from the
+  ``/camera/camera_info`` topic (the camera driver's calibration); with them, the image size of
+  camera_info must agree.
+* ``world_from_camera`` absent: calibrated at start from the floor reference tag, its corners
+  averaged over the first ``calibration_frames`` images (as ``snpd calibrate``; chosen 30 = 1 s at
+  30 Hz, the count ``snpd reproduce --camera render`` uses); no pose is published until then. The
+  floor tag must be unoccluded in at least half of those frames.
+* ``robots``: every robot of ``ros.leader`` / ``ros.followers`` needs a tag; absent = robot i of
+  (leader, followers...) carries tag i with the default size and mount (as the twin renders them).
+
+Without a ``vision:`` section the localizer works only with ``camera_kind: render`` and then sees
+the twin's camera exactly as ``snpd reproduce --camera render`` does (``RENDER_DEFAULTS`` of
+:mod:`snpd.experiment`, the scenario's ``render:`` options): camera-to-world calibrated from 30
+rendered frames of the empty floor with its reference tag (``render.world_from_camera: calibrate``,
+the default; ``true`` or a 4x4 matrix as there), detector and checks from ``render:``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from snpd.config import ConfigError
+from snpd.errors import ParameterError
+from snpd.ros.images import Intrinsics, intrinsics_from_fields
+from snpd.sim.render import OverheadRenderer, RenderOptions
+from snpd.vision import (
+    CameraModel, Localizer, RobotTag, TagDetector, calibrate_world_from_camera,
+)
+from snpd.vision.settings import VisionConfig
+
+__all__ = ["VISION_KEYS", "vision_mapping", "check_vision", "make_locate", "make_render", "Locate", "render_options"]
+
+VISION_KEYS = ("camera", "reference_tag", "tag_family", "robots", "detector", "checks", "calibration_frames")
+_INTRINSIC_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "distortion", "camera_info")
+DEFAULT_CALIBRATION_FRAMES = 30
+
+
+def _vision_error(exc: ParameterError) -> ConfigError:
+    name = exc.name if exc.name.startswith("vision") else f"vision.{exc.name}"
+    return ConfigError(name, exc.value, exc.reason)
+
+
+# --- the twin's camera ---------------------------------------------------------------------------
+
+
+def render_options(scenario: Any) -> RenderOptions:
+    """The rendered camera of the scenario's ``render:`` options, placed as ``snpd reproduce --camera
+    render`` places it (:func:`snpd.sim.render.make_rendered_camera`): camera over ``center`` at
+    ``camera_height``, the floor reference tag moved with the centre; robot i carries tag i."""
+    r = dict(scenario.render)
+    opts = RenderOptions()
+    if r.get("center") is not None:
+        c = (float(r["center"][0]), float(r["center"][1]))
+        ref = opts.reference_tag
+        if ref is not None:
+            ref = (ref[0], ref[1], (ref[2][0] + c[0], ref[2][1] + c[1], ref[2][2]))
+        opts = dataclasses.replace(opts, center=c, reference_tag=ref)
+    if r.get("camera_height") is not None:
+        opts = dataclasses.replace(opts, camera_height=float(r["camera_height"]))
+    return opts
+
+
+def _intrinsics(camera: CameraModel) -> Intrinsics:
+    info = camera.camera_info()
+    return intrinsics_from_fields(info["width"], info["height"], info["k"], info["d"], info["distortion_model"])
+
+
+def make_render(scenario: Any, robots: Sequence[str]) -> tuple[Callable[..., np.ndarray | None], Intrinsics]:
+    """The twin's overhead camera: ``(render, intrinsics)``.
+
+    ``render(poses (n, 3), velocities (n, 3) or None)`` returns the uint8 mono frame exposed at those
+    poses (motion blur from the world-frame velocities over the exposure; sensor noise and exposure
+    jitter from a generator seeded with ``seed``), or ``None`` for a frame lost in transport
+    (``render.frame_loss``, 1 % by default, as in ``snpd reproduce --camera render``)."""
+    try:
+        opts = render_options(scenario)
+        rng = np.random.default_rng([scenario.seed, 1])
+        renderer = OverheadRenderer(len(robots), opts, rng)
+    except ParameterError as exc:
+        raise ConfigError(exc.name if exc.name.startswith("render") else f"render.{exc.name}", exc.value, exc.reason) from exc
+    loss = float(dict(scenario.render).get("frame_loss", 0.0))
+
+    def render(poses: Any, velocities: Any = None) -> np.ndarray | None:
+        if loss > 0 and rng.random() < loss:
+            return None
+        return renderer.render(poses, velocities, rng)
+
+    render.renderer = renderer  # type: ignore[attr-defined]  # for tests and tools
+    return render, _intrinsics(renderer.camera)
+
+
+# --- the vision section ----------------------------------------------------------------------------
+
+
+def _checks_mapping(checks: Any) -> dict[str, Any]:
+    if checks is None:
+        return {}
+    if dataclasses.is_dataclass(checks):
+        return dataclasses.asdict(checks)
+    return dict(checks)
+
+
+def _render_vision(scenario: Any, robots: Sequence[str]) -> dict[str, Any]:
+    r = dict(scenario.render)
+    opts = render_options(scenario)
+    v: dict[str, Any] = {"robots": {n: {"tag_id": i} for i, n in enumerate(robots)},
+                         "detector": dict(r.get("detector") or {}), "checks": _checks_mapping(r.get("checks"))}
+    wtc = r.get("world_from_camera", "calibrate")
+    if isinstance(wtc, str) and wtc == "true":
+        v["camera"] = {"world_from_camera": OverheadRenderer(len(robots), opts).world_from_camera.tolist()}
+    elif isinstance(wtc, str) and wtc == "calibrate":
+        rid, rsize, rpose = opts.reference_tag
+        v["reference_tag"] = {"id": rid, "size": rsize, "pose": list(rpose)}
+        v["_simulated_calibration"] = int(r.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES))
+    elif isinstance(wtc, str):
+        raise ConfigError("render.world_from_camera", wtc, "must be 'calibrate', 'true' or a 4x4 matrix")
+    else:
+        v["camera"] = {"world_from_camera": wtc}
+    return v
+
+
+def vision_mapping(scenario: Any, robots: Sequence[str], vision: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The ``vision:`` mapping the localizer uses, with defaults filled in (robots: tag i). Without a
+    section only ``camera_kind: render`` has a default (the twin's camera). Raises :class:`ConfigError`."""
+    if vision is None:
+        if scenario.camera_kind != "render":
+            raise ConfigError("vision", None, "the localizer needs a 'vision:' section (camera, reference_tag or "
+                              "camera.world_from_camera, robots: see docs/ros.md); only camera_kind 'render' has a default")
+        return _render_vision(scenario, robots)
+    if not isinstance(vision, Mapping):
+        raise ConfigError("vision", vision, "must be a mapping (the keys of 'snpd locate --config')")
+    v = dict(vision)
+    for k in v:
+        if k not in VISION_KEYS:
+            raise ConfigError(f"vision.{k}", v[k], f"unknown key; known keys: {', '.join(VISION_KEYS)}")
+    if v.get("robots") is None:
+        v["robots"] = {n: {"tag_id": i} for i, n in enumerate(robots)}
+    elif isinstance(v["robots"], Mapping):
+        for n in v["robots"]:
+            if n not in robots:
+                raise ConfigError(f"vision.robots.{n}", v["robots"][n], f"is not a robot of the graph ({', '.join(robots)})")
+        for n in robots:
+            if n not in v["robots"]:
+                raise ConfigError(f"vision.robots.{n}", None, "is missing: every robot of ros.leader/ros.followers needs a tag")
+    cf = v.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES)
+    if isinstance(cf, bool) or not isinstance(cf, int) or cf < 1:
+        raise ConfigError("vision.calibration_frames", cf, "must be an integer >= 1")
+    return v
+
+
+def _has_intrinsics(v: Mapping[str, Any]) -> bool:
+    cam = v.get("camera")
+    return isinstance(cam, Mapping) and any(k in cam for k in _INTRINSIC_KEYS)
+
+
+def _config(v: Mapping[str, Any], camera: CameraModel | None, base_dir: Any = None) -> VisionConfig:
+    m = {k: v[k] for k in ("camera", "reference_tag", "tag_family", "robots", "detector", "checks") if k in v}
+    if camera is not None:  # intrinsics from camera_info (or a placeholder to validate the rest)
+        cam = dict(m.get("camera") or {})
+        cam.update(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy, width=camera.width, height=camera.height,
+                   distortion=list(camera.distortion))
+        m["camera"] = cam
+    try:
+        cfg = VisionConfig.from_mapping(m, base_dir=base_dir)
+        cfg.make_detector()  # validates the detector options
+    except ParameterError as exc:
+        raise _vision_error(exc) from exc
+    return cfg
+
+
+def check_vision(vision: Mapping[str, Any] | None, scenario: Any, robots: Sequence[str], base_dir: Any = None) -> VisionConfig:
+    """Validate the ``vision:`` section as the localizer will use it. Raises :class:`ConfigError` naming the key."""
+    v = vision_mapping(scenario, robots, vision)
+    return _config(v, None if _has_intrinsics(v) else CameraModel(), base_dir)
+
+
+def _camera_from_intrinsics(k: Intrinsics) -> CameraModel:
+    d = tuple(k.distortion)
+    if len(d) not in (0, 4, 5, 8):
+        raise ValueError(f"camera_info distortion has {len(d)} coefficients; snpd.vision takes 4, 5 or 8 (plumb_bob, rational_polynomial)")
+    return CameraModel(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height, distortion=d, prefix="camera_info")
+
+
+class Locate:
+    """``locate(image, intrinsics, stamp)`` -> ``{robot: (x, y, theta)}`` of the robots found and
+    accepted by :class:`snpd.vision.Localizer` (its checks, and jumps against ``stamp``).
+
+    Built lazily on the first image when the intrinsics come from camera_info; while calibrating from
+    the floor reference tag it returns ``{}``. ``calibration`` holds the result, ``last_result`` the
+    last :class:`snpd.vision.LocateResult`, ``log`` a function for progress messages."""
+
+    def __init__(self, vision: dict[str, Any], robots: Sequence[str], base_dir: Any = None,
+                 log: Callable[[str], None] = print) -> None:
+        self.vision, self.robots, self.base_dir, self.log = vision, tuple(robots), base_dir, log
+        self.from_camera_info = not _has_intrinsics(vision)
+        self.cfg = _config(vision, CameraModel() if self.from_camera_info else None, base_dir)
+        self.detector: TagDetector = self.cfg.make_detector()
+        self.n_calibration = int(vision.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES))
+        self.camera: CameraModel | None = None if self.from_camera_info else self.cfg.camera
+        self.world_from_camera: np.ndarray | None = self.cfg.world_from_camera
+        self.localizer: Localizer | None = None
+        self.calibration = None
+        self.last_result = None
+        self._frames: list = []
+
+    @property
+    def calibrating(self) -> bool:
+        return self.localizer is None and self.world_from_camera is None
+
+    # the robots of the config, in the graph's order
+    def _robot_tags(self) -> list[RobotTag]:
+        by_name = {r.name: r for r in self.cfg.robots}
+        return [by_name[n] for n in self.robots]
+
+    def _ensure_camera(self, intrinsics: Intrinsics) -> CameraModel:
+        if self.camera is None:
+            self.camera = _camera_from_intrinsics(intrinsics)
+        elif (intrinsics.width, intrinsics.height) != (self.camera.width, self.camera.height):
+            raise ValueError(f"camera_info is {intrinsics.width}x{intrinsics.height} but vision.camera is "
+                             f"{self.camera.width}x{self.camera.height}")
+        return self.camera
+
+    def calibrate(self, detections: list) -> bool:
+        """Add one frame's detections; after ``calibration_frames`` frames try ``wT_c``. True when done."""
+        ref = self.cfg.reference_tag
+        self._frames.append(detections)
+        if len(self._frames) < self.n_calibration:
+            return False
+        try:
+            cal = calibrate_world_from_camera(self._frames, self.camera, ref.tag_id, ref.size, ref.pose,
+                                              min_frames=max(1, self.n_calibration // 2))
+        except ParameterError as exc:
+            self.log(f"calibration: {exc.reason}; trying again with the next {self.n_calibration} frames")
+            self._frames.clear()
+            return False
+        self.calibration, self.world_from_camera = cal, cal.world_from_camera
+        T = cal.world_from_camera
+        self.log(f"calibration: world_from_camera from reference tag {ref.tag_id} in {cal.frames_used} of "
+                 f"{len(self._frames)} frames, reprojection {cal.reprojection_rms:.3f} px; camera at "
+                 f"({T[0, 3]:.3f}, {T[1, 3]:.3f}, {T[2, 3]:.3f}) m")
+        self._frames.clear()
+        return True
+
+    def _start(self) -> None:
+        self.localizer = Localizer(self.camera, self.world_from_camera, self._robot_tags(), self.cfg.checks)
+
+    def __call__(self, image: np.ndarray, intrinsics: Intrinsics, stamp: float | None = None) -> dict[str, tuple[float, float, float]]:
+        self._ensure_camera(intrinsics)
+        dets = self.detector.detect(image)
+        if self.localizer is None:
+            if self.world_from_camera is None:
+                if not self.calibrate(dets):
+                    return {}
+            self._start()
+        res = self.localizer.locate(dets, t=stamp)
+        self.last_result = res
+        return {n: (float(p[0]), float(p[1]), float(p[2])) for n, p, ok in zip(self.robots, res.poses, res.found) if ok}
+
+
+def _simulated_calibration(scenario: Any, robots: Sequence[str], loc: Locate, frames: int) -> None:
+    """``snpd reproduce --camera render``'s calibration: rendered frames of the empty floor."""
+    opts = render_options(scenario)
+    rng = np.random.default_rng([scenario.seed, 2])
+    renderer = OverheadRenderer(len(robots), opts, rng)
+    loc.camera = renderer.camera
+    loc.n_calibration = frames
+    k = _intrinsics(renderer.camera)
+    for _ in range(frames):
+        loc._ensure_camera(k)
+        if loc.calibrate(loc.detector.detect(renderer.render(None, None, rng))):
+            return
+    raise ConfigError("render.reference_tag", opts.reference_tag, "calibration from rendered frames failed")
+
+
+def make_locate(scenario: Any, robots: Sequence[str], vision: Mapping[str, Any] | None = None,
+                base_dir: Any = None) -> Locate:
+    """The localizer's plug-in (the default ``ros.locator``). Raises :class:`ConfigError` naming the key."""
+    v = vision_mapping(scenario, robots, vision)
+    sim_frames = v.pop("_simulated_calibration", None)
+    loc = Locate(v, robots, base_dir)
+    if sim_frames is not None:
+        _simulated_calibration(scenario, robots, loc, sim_frames)
+    return loc
