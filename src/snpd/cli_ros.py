@@ -27,7 +27,9 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     lat = s["recording"]["latency"]
     print(f"snpd analyze: {args.bag} -> {args.out}: final error {s['final_error_m']:.4f} m ({s['error_source']}), "
           f"RMS last 10 s {s['rms_error_m']['last_10s']:.4f} m"
-          + (f", pose->cmd_vel latency median {1e3 * lat['median_s']:.1f} ms, p99 {1e3 * lat['p99_s']:.1f} ms" if lat.get("samples") else ""))
+          + (f", pose->cmd_vel latency median {1e3 * lat['median_s']:.1f} ms, p99 {1e3 * lat['p99_s']:.1f} ms" if lat.get("samples") else "")
+          + (f", image->cmd_vel median {1e3 * lat['image']['median_s']:.1f} ms, p99 {1e3 * lat['image']['p99_s']:.1f} ms"
+             if lat.get("image", {}).get("samples") else ""))
     print(f"wrote fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json, timeseries.csv")
     return 0
 

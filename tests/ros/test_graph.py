@@ -13,24 +13,13 @@ import yaml
 
 pytest.importorskip("rclpy")
 
-from conftest import node_cmd  # noqa: E402
+from conftest import OFF_03, node_cmd, wait_first_control_step  # noqa: E402
+from conftest import true_formation_error as _true_error  # noqa: E402
 
 from snpd.ros.analyze import analyze, read_bag  # noqa: E402
 from snpd.ros.bringup import Graph, NodeProcess, graph_nodes, node_env, write_resolved_config  # noqa: E402
 from snpd.ros.settings import load_settings  # noqa: E402
 
-# offset point 0.3 m from the reference (-0.6, 0): follower at (-0.7, 0.3) in the leader frame, d = 0.1
-OFF_03 = [-0.7, 0.3, 0.0]
-
-
-def _true_error(data, settings):
-    from snpd.formation import offset_point, relative_pose
-
-    lead, fol = data["truth"][settings.ros.leader], data["truth"][settings.ros.followers[0]]
-    n = min(len(lead), len(fol))
-    xh, yh = offset_point(relative_pose(lead[:n, 2:5], fol[:n, 2:5]), settings.scenario.controller.d)
-    ref = settings.scenario.controller.reference
-    return lead[:n, 1], np.hypot(ref[0] - xh, ref[1] - yh)
 
 
 def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
@@ -42,12 +31,8 @@ def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
     graph = Graph(graph_nodes(settings, cfg, twin=True, record=bag), node_env(ros_env, local_only=True), tmp_path)
     graph.start()
     try:
-        ctrl_log = tmp_path / "formation_controller.log"
-        deadline = time.monotonic() + 30
         # discovery takes a few seconds: wait for the first control step, then 20 s of formation
-        while "first control step" not in (ctrl_log.read_text() if ctrl_log.exists() else ""):
-            assert time.monotonic() < deadline, "the controller made no control step"
-            assert graph.wait(timeout=0.1) == "timeout", "a node died"
+        wait_first_control_step(graph, tmp_path / "formation_controller.log")
         # + 3.5 s: the recorder may discover the state topic a second or two after the first step
         assert graph.wait(timeout=24.5) == "timeout", "a node died"
         ctrl = graph.nodes["formation_controller"].proc

@@ -6,7 +6,9 @@ Reads the bag with ``rosbags`` (no rclpy needed) and rebuilds the series dict of
 rows. What a real recording lacks is NaN: without ``/<robot>/ground_truth`` (only the twin has it)
 the true poses and errors are NaN and :func:`snpd.experiment.summarize` uses the measured errors.
 Also reports the graph's latency, from a pose's arrival at the recorder to the arrival of the
-``cmd_vel`` computed from it (median, p99).
+``cmd_vel`` computed from it (median, p99), and, when ``/camera/image_raw`` was recorded (render
+mode, or a real camera), from an image's arrival to the arrival of the ``cmd_vel`` computed from it
+(image, pose and controller state share the exposure stamp).
 """
 
 from __future__ import annotations
@@ -43,6 +45,16 @@ def _yaw(q: Any) -> float:
     return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
 
 
+def _cdr_stamp(raw: bytes) -> float:
+    """``header.stamp`` of a serialized message that starts with a std_msgs/Header (CDR), without
+    deserializing the rest (an image is 300 kB)."""
+    import struct
+
+    order = "<" if raw[1] == 1 else ">"
+    sec, nsec = struct.unpack_from(order + "iI", raw, 4)
+    return sec + 1e-9 * nsec
+
+
 def read_bag(bag: str | Path, settings: Settings) -> dict[str, Any]:
     """The topics snpd analyses, as arrays: per follower ``state`` (n, len(STATE_FIELDS)) with receive
     times, ``cmd`` receive times and (v, w), ``pose`` receive times and stamps; per robot ``truth``."""
@@ -58,7 +70,8 @@ def read_bag(bag: str | Path, settings: Settings) -> dict[str, Any]:
     for n in r.robots:
         want[f"/{n}/ground_truth"] = ("truth", n)
     want[f"/{r.leader}/pose"] = ("pose", r.leader)
-    out: dict[str, dict[str, list]] = {k: {} for k in ("state", "cmd", "pose", "truth")}
+    want["/camera/image_raw"] = ("image", "camera")
+    out: dict[str, dict[str, list]] = {k: {} for k in ("state", "cmd", "pose", "truth", "image")}
     counts: dict[str, int] = {}
     with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         conns = [c for c in reader.connections if c.topic in want]
@@ -66,9 +79,12 @@ def read_bag(bag: str | Path, settings: Settings) -> dict[str, Any]:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         for conn, t_ns, raw in reader.messages(connections=conns):
             kind, who = want[conn.topic]
-            msg = reader.deserialize(raw, conn.msgtype)
             t = t_ns * 1e-9
             rows = out[kind].setdefault(who, [])
+            if kind == "image":
+                rows.append((t, _cdr_stamp(raw)))
+                continue
+            msg = reader.deserialize(raw, conn.msgtype)
             if kind == "state":
                 rows.append((t, *[float(x) for x in msg.data]))
             elif kind == "cmd":
@@ -157,11 +173,20 @@ def series_from_bag(data: dict[str, Any], settings: Settings) -> tuple[dict[str,
 
 
 def latency(data: dict[str, Any], settings: Settings) -> dict[str, Any]:
-    """Arrival of a follower pose at the recorder -> arrival of the cmd_vel computed from it."""
+    """Arrival of a follower pose at the recorder -> arrival of the cmd_vel computed from it; with
+    recorded images, ``image``: arrival of the image -> arrival of that cmd_vel."""
+    out = _latency(data, settings, lambda f: data["pose"].get(f))
+    img = data.get("image", {}).get("camera")
+    if img is not None and img.size:
+        out["image"] = _latency(data, settings, lambda f: img)
+    return out
+
+
+def _latency(data: dict[str, Any], settings: Settings, source) -> dict[str, Any]:  # noqa: ANN001
     F = {name: i + 1 for i, name in enumerate(STATE_FIELDS)}
     lat = []
     for f in settings.ros.followers:
-        st, cmd, pose = data["state"].get(f), data["cmd"].get(f), data["pose"].get(f)
+        st, cmd, pose = data["state"].get(f), data["cmd"].get(f), source(f)
         if st is None or cmd is None or pose is None or not (st.size and cmd.size and pose.size):
             continue
         by_stamp = {round(s, 6): t for t, s in pose[:, :2]}

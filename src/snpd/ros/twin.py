@@ -14,8 +14,12 @@ odometry). Like the real robot it has no command timeout. Publishes per robot:
   ``make_render(scenario, robots) -> (render, Intrinsics)``, ``render(poses (n, 3), velocities (n, 3))
   -> image array`` (``None``: frame lost in transport); velocities are the world-frame rates of the
   poses over the last frame period (motion blur). Each frame is rendered at its exposure time and
-  published ``camera.latency_frames`` periods later, stamped with the exposure time (like the model
-  camera), for the ``localizer`` node to turn into poses.
+  published ``camera.latency_frames - 1`` periods later (66.7 ms by default), stamped with the
+  exposure time, for the ``localizer`` node to turn into poses. ``latency_frames`` (3) is the budget
+  of the whole loop from exposure to the wheels (:mod:`snpd.sim.camera_model`): about two frames of
+  camera glass-to-host latency plus one for detection, transport and the firmware. In model mode the
+  twin applies all three; here the last one is spent for real by the localizer (detection, 13 ms)
+  and the middleware, so the loop delay matches the model's.
 """
 
 from __future__ import annotations
@@ -126,7 +130,7 @@ class TwinNode(SnpdNode):
             img = self.render(true, vel)
             self.render_times.append(time.perf_counter() - t0)
             self.frames.append((now, img))
-            if len(self.frames) <= self.settings.scenario.camera.latency_frames:
+            if len(self.frames) <= max(0, self.settings.scenario.camera.latency_frames - 1):
                 return
             stamp, img = self.frames.popleft()
             if img is not None:
