@@ -2,7 +2,6 @@
 domain): the twin renders overhead frames, the localizer detects the AprilTags (snpd.vision), the
 controller and the leader driver drive the robots; then the localizer is stopped."""
 
-import json
 import re
 import signal
 import time
@@ -23,7 +22,10 @@ from snpd.ros.settings import load_settings  # noqa: E402
 
 def test_render_graph_holds_formation_and_localizer_loss_stops_follower(tmp_path, ros_env):
     cfg_file = tmp_path / "in.yaml"
-    cfg_file.write_text(yaml.safe_dump({"duration": 60, "follower_initial": OFF_03, "camera_kind": "render"}))
+    # images are not recorded (9 MB/s for the recorder on a 2-core machine): the latency comes from
+    # the controller state (t - stamp = exposure -> cmd_vel)
+    cfg_file.write_text(yaml.safe_dump({"duration": 60, "follower_initial": OFF_03, "camera_kind": "render",
+                                        "ros": {"record_exclude": ["/rosout", "/parameter_events", "/camera/image_raw"]}}))
     settings = load_settings(cfg_file)
     cfg = write_resolved_config(settings, tmp_path / "config.yaml")
     bag = tmp_path / "bag"
@@ -69,9 +71,13 @@ def test_render_graph_holds_formation_and_localizer_loss_stops_follower(tmp_path
     # the numbers for docs/ros.md
     s = analyze(bag, tmp_path / "analysis")
     lat = s["recording"]["latency"]
-    assert lat["image"]["samples"] > 300
-    print("latency image->cmd_vel:", json.dumps({k: round(v * 1e3, 1) if k != "samples" else v for k, v in lat["image"].items()}),
-          "pose->cmd_vel:", json.dumps({k: round(v * 1e3, 1) if k != "samples" else v for k, v in lat.items() if k != "image"}))
+    ok = st[:, 3] == 1.0
+    delay = max(0, settings.scenario.camera.latency_frames - 1) / settings.scenario.camera.rate  # twin: exposure -> image
+    exp_cmd = st[ok, 1] - st[ok, 2]  # t (cmd computed) - stamp (exposure), one clock
+    img_cmd = (exp_cmd - delay) * 1e3
+    print(f"latency exposure->cmd_vel: median {1e3 * np.median(exp_cmd):.1f} ms; image publication->cmd_vel (nominal "
+          f"{1e3 * delay:.1f} ms image delay): median {np.median(img_cmd):.1f}, p99 {np.percentile(img_cmd, 99):.1f} ms "
+          f"({img_cmd.size} steps); pose->cmd_vel at the recorder: median {1e3 * lat['median_s']:.1f}, p99 {1e3 * lat['p99_s']:.1f} ms")
     text = (tmp_path / "localizer.log").read_text()
     m = re.search(r"locate time over the run: (.*)", text)
     assert m and "calibration: world_from_camera from reference tag 20" in text

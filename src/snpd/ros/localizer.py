@@ -43,7 +43,9 @@ class LocalizerNode(SnpdNode):
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
         self.create_subscription(cv.CameraInfo, "/camera/camera_info", self._on_info, qos)
-        self.create_subscription(cv.Image, "/camera/image_raw", self._on_image, qos_profile_sensor_data)
+        # depth 1: when detection falls behind the camera, work on the newest frame, never on a queue
+        self.create_subscription(cv.Image, "/camera/image_raw", self._on_image, QoSProfile(
+            depth=1, reliability=qos_profile_sensor_data.reliability, durability=qos_profile_sensor_data.durability))
         self.published = 0
         self.times: list[float] = []     # s per locate call, since the last stats line
         self.all_times: list[float] = []
