@@ -126,16 +126,20 @@ class TwinNode(SnpdNode):
                 d[:, 2] = np.arctan2(np.sin(d[:, 2]), np.cos(d[:, 2]))
                 vel = d / (now - self.prev[0])
             self.prev = (now, true.copy())
+            delay = max(0, self.settings.scenario.camera.latency_frames - 1)
+            if delay and len(self.frames) >= delay:  # publish the due frame first, then render this one
+                self._publish_frame(*self.frames.popleft())
             t0 = time.perf_counter()
             img = self.render(true, vel)
             self.render_times.append(time.perf_counter() - t0)
             self.frames.append((now, img))
-            if len(self.frames) <= max(0, self.settings.scenario.camera.latency_frames - 1):
-                return
-            stamp, img = self.frames.popleft()
-            if img is not None:
-                self.info_pub.publish(cv.camera_info_msg(self.intrinsics, stamp))
-                self.image_pub.publish(cv.image_msg(img, stamp))
+            if not delay:
+                self._publish_frame(*self.frames.popleft())
+
+    def _publish_frame(self, stamp: float, img) -> None:  # noqa: ANN001
+        if img is not None:  # None: lost in transport
+            self.info_pub.publish(cv.camera_info_msg(self.intrinsics, stamp))
+            self.image_pub.publish(cv.image_msg(img, stamp))
 
     def on_shutdown(self) -> None:
         if self.camera_kind == "render" and self.render_times:
