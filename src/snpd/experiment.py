@@ -168,8 +168,14 @@ def formation_of(s: Scenario) -> Formation:
         if not isinstance(s.formation, dict):
             raise ParameterError("formation", s.formation, "must be a mapping (a preset or a list of followers)")
         return formation_from_spec(s.formation)
+    # without a formation: every follower follows the lead robot; the follower count is the number
+    # of references or of start poses, a single one of either being shared by all
     refs = np.atleast_2d(np.asarray(s.controller.reference, dtype=float))
-    return Formation((0,) * len(refs), tuple(tuple(float(v) for v in r) for r in refs))
+    n = max(len(refs), len(np.atleast_2d(np.asarray(s.follower_initial, dtype=float))))
+    if len(refs) not in (1, n):
+        raise ParameterError("controller.reference", s.controller.reference, f"needs one (x*, y*) pair or one per follower ({n})")
+    refs = np.broadcast_to(refs, (n, 2))
+    return Formation((0,) * n, tuple(tuple(float(v) for v in r) for r in refs))
 
 
 def schedule_of(s: Scenario, form: Formation | None = None) -> ReferenceSchedule:
@@ -188,9 +194,7 @@ def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
     """Start poses ``(n_followers, 3)`` in the lead robot's start frame."""
     form = form or formation_of(s)
     fi = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
-    if fi.shape[0] == form.n and (s.formation is None or fi.shape[0] > 1 or form.n == 1 and s.formation is None):
-        return fi
-    if s.formation is None:
+    if s.formation is None or fi.shape[0] > 1:
         return np.broadcast_to(fi, (form.n, 3)).copy()
     place = form.positions() - [s.controller.d, 0.0] + np.asarray(s.initial_offset, dtype=float)
     return np.column_stack([place, np.zeros(form.n)])
