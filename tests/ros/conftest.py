@@ -1,64 +1,18 @@
-"""Helpers for the ROS tests: a unique ROS_DOMAIN_ID per test, discovery limited to localhost."""
+"""Fixtures for the ROS tests: a unique ROS_DOMAIN_ID per test, discovery limited to localhost."""
 
-import itertools
 import os
-import sys
-from pathlib import Path
 
 import pytest
 
-_counter = itertools.count()
-HERE = Path(__file__).parent
-SRC = HERE.parent.parent / "src"
-
-# offset point 0.3 m from the reference (-0.6, 0): follower at (-0.7, 0.3) in the leader frame, d = 0.1
-OFF_03 = [-0.7, 0.3, 0.0]
-
-
-def _domain() -> int:
-    # 0..101 are safe FastDDS domains; spread by pid so parallel runs do not collide
-    return 10 + (os.getpid() * 13 + next(_counter) * 7) % 90
+from ros_helpers import HERE, SRC, domain_id
 
 
 @pytest.fixture
 def ros_env(monkeypatch):
     """Environment for node processes started by this test (and for rclpy in the test process)."""
-    domain = str(_domain())
-    monkeypatch.setenv("ROS_DOMAIN_ID", domain)
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id()))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     # the node processes import this checkout's snpd (src) and the test plug-ins (here)
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(HERE), str(SRC), os.environ.get("PYTHONPATH", "")]))
-    env = dict(os.environ)
-    return env
-
-
-def node_cmd(name: str, **params) -> list[str]:
-    cmd = [sys.executable, "-m", f"snpd.ros.{name}", "--ros-args"]
-    for k, v in params.items():
-        cmd += ["-p", f"{k}:={v}"]
-    return cmd
-
-
-def true_formation_error(data, settings):
-    """``(t, error)``: the leader's ground-truth receive times and the true distance of the
-    follower's offset point from its reference, from a recording (:func:`snpd.ros.analyze.read_bag`)."""
-    import numpy as np
-
-    from snpd.formation import offset_point, relative_pose
-
-    lead, fol = data["truth"][settings.ros.leader], data["truth"][settings.ros.followers[0]]
-    n = min(len(lead), len(fol))
-    xh, yh = offset_point(relative_pose(lead[:n, 2:5], fol[:n, 2:5]), settings.scenario.controller.d)
-    ref = settings.scenario.controller.reference
-    return lead[:n, 1], np.hypot(ref[0] - xh, ref[1] - yh)
-
-
-def wait_first_control_step(graph, log, timeout=30.0):
-    """Discovery takes a few seconds: wait until the controller logs its first control step."""
-    import time
-
-    deadline = time.monotonic() + timeout
-    while "first control step" not in (log.read_text() if log.exists() else ""):
-        assert time.monotonic() < deadline, "the controller made no control step"
-        assert graph.wait(timeout=0.1) == "timeout", "a node died"
+    return dict(os.environ)

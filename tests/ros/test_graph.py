@@ -13,8 +13,8 @@ import yaml
 
 pytest.importorskip("rclpy")
 
-from conftest import OFF_03, node_cmd, wait_first_control_step  # noqa: E402
-from conftest import true_formation_error as _true_error  # noqa: E402
+from ros_helpers import OFF_03, node_cmd, wait_first_control_step  # noqa: E402
+from ros_helpers import true_formation_error as _true_error  # noqa: E402
 
 from snpd.ros.analyze import analyze, read_bag  # noqa: E402
 from snpd.ros.bringup import Graph, NodeProcess, graph_nodes, node_env, write_resolved_config  # noqa: E402

@@ -13,7 +13,7 @@ import yaml
 pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 
-from conftest import OFF_03, true_formation_error, wait_first_control_step  # noqa: E402
+from ros_helpers import OFF_03, true_formation_error, wait_first_control_step  # noqa: E402
 
 from snpd.ros.analyze import analyze, read_bag  # noqa: E402
 from snpd.ros.bringup import Graph, graph_nodes, node_env, write_resolved_config  # noqa: E402

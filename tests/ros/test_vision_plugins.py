@@ -128,7 +128,7 @@ def test_vision_section_round_trips_through_the_resolved_config(tmp_path):
 
 
 def test_localizer_node_exits_with_the_key_of_a_bad_vision_section(tmp_path, ros_env):
-    from conftest import node_cmd
+    from ros_helpers import node_cmd
 
     cfg = tmp_path / "c.yaml"
     cfg.write_text(yaml.safe_dump({"ros": {"followers": ["tb3_1"]}}))  # model camera, no vision section
