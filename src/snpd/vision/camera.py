@@ -180,22 +180,24 @@ class CameraModel:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.dist != 0.0))
+        return any(v != 0.0 for v in self.distortion)
 
     # ---- projection -------------------------------------------------------------------------
     def distort_normalized(self, xn: np.ndarray) -> np.ndarray:
         """Apply the lens model to normalized image coordinates ``(..., 2)``."""
         xn = np.asarray(xn, dtype=float)
-        d = self.dist
+        d = self.distortion
         k1, k2, p1, p2, k3 = d[:5]
         x, y = xn[..., 0], xn[..., 1]
-        r2 = x * x + y * y
+        xx, yy, xy = x * x, y * y, x * y
+        r2 = xx + yy
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        if d.size == 8:
+        if len(d) == 8:
             radial = radial / (1.0 + r2 * (d[5] + r2 * (d[6] + r2 * d[7])))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], axis=-1)
+        out = np.empty(xn.shape)
+        out[..., 0] = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * xx)
+        out[..., 1] = y * radial + p1 * (r2 + 2.0 * yy) + 2.0 * p2 * xy
+        return out
 
     def normalized_to_pixels(self, xn: np.ndarray, distort: bool = True) -> np.ndarray:
         xd = self.distort_normalized(xn) if distort else np.asarray(xn, dtype=float)
@@ -206,16 +208,24 @@ class CameraModel:
         P = np.asarray(points_cam, dtype=float)
         return self.normalized_to_pixels(P[..., :2] / P[..., 2:3], distort)
 
-    def undistort_pixels(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
-        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates (fixed-point inversion)."""
+    def undistort_pixels(self, uv: np.ndarray, iterations: int = 20, tol: float = 1e-15) -> np.ndarray:
+        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates (fixed-point inversion).
+
+        Stops after ``iterations`` steps or as soon as the largest step is below ``tol`` (normalized
+        units; 1e-15 is about 1e-12 px, i.e. converged to round-off).
+        """
         uv = np.asarray(uv, dtype=float)
-        xd = np.stack([(uv[..., 0] - self.cx) / self.fx, (uv[..., 1] - self.cy) / self.fy], axis=-1)
+        xd = np.empty(uv.shape)
+        xd[..., 0] = (uv[..., 0] - self.cx) / self.fx
+        xd[..., 1] = (uv[..., 1] - self.cy) / self.fy
         if not self.has_distortion:
             return xd
         x = xd.copy()
         for _ in range(iterations):
             err = self.distort_normalized(x) - xd
-            x = x - err
+            x -= err
+            if err.size == 0 or float(np.abs(err).max()) < tol:
+                break
         return x
 
     def camera_info(self) -> dict[str, Any]:
