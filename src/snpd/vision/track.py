@@ -1,0 +1,188 @@
+"""Tag detection in regions of interest predicted from the previous frame (tracking).
+
+A full 640x480 AprilTag search costs several milliseconds, almost all of it spent on image regions
+with no tag. :class:`TagTracker` keeps each tag's last corners and corner velocity, predicts where
+the tag is in the next frame (constant velocity in the image), and runs the same
+:class:`~snpd.vision.detect.TagDetector` only on a small crop around each prediction. It falls back
+to a full-frame search
+
+* at start and after :meth:`TagTracker.reset`,
+* whenever an expected tag has no track (it was not seen in the previous frame), and
+* in the same frame, whenever a region of interest does not yield its tag,
+
+so a tag that a full-frame search finds is never missing from the tracker's output because of the
+tracking itself: in the frame where its region misses it, the full-frame search runs at once.
+
+Equal results: the detector decimates the image (``quad_decimate``) and thresholds it in 4x4 tiles
+of the decimated image, both anchored at the image origin. Crops start at multiples of the tile
+size in full-resolution pixels (:func:`crop_alignment`: ``4 * quad_decimate``, 6 for 1.5), so a
+tag well inside its crop sees the same decimated pixels and tile thresholds as in the full frame,
+and the detector returns the same corners (tested to 1e-9 px on rendered sequences).
+
+What tracking gives up (documented, and the reason for ``full_every``): a tag with a duplicate id or
+an unexpected id appearing elsewhere in the frame is only seen by a full-frame search. With
+``tag_ids`` given (the robots' ids, as the rendered camera does) a missing robot triggers a search
+on every frame until it is found; with ``tag_ids=None`` new tags are found only by the periodic
+search every ``full_every`` frames.
+
+Defaults and their sources (all "chosen"):
+
+* ``margin`` 0.6: the crop extends the predicted tag's bounding box by 0.6 of its size on each
+  side, so the white quiet zone (1 of 10 cells) and at least two threshold tiles around it lie in
+  the crop, and a prediction error of half a tag still keeps the tag inside.
+* ``min_margin_px`` 16: for small tags (22 px at 3 m) the tile neighbourhood dominates.
+* ``full_every`` 0 (never): the twin's set of tags is fixed; set it (e.g. 30, once a second) on a
+  real camera to catch duplicate ids and new tags.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+from snpd.errors import ParameterError
+from snpd.vision.detect import Detection, TagDetector, as_gray_uint8
+
+__all__ = ["TagTracker", "crop_alignment"]
+
+
+def crop_alignment(quad_decimate: float) -> int:
+    """Pixel multiple that crop origins must have for the detector to see the same decimated pixels
+    and threshold tiles as in the full image (the C library: 4x4 tiles of the decimated image;
+    decimation by 1.5 maps 3x3 blocks to 2x2, other factors subsample by ``int(factor)``)."""
+    f = float(quad_decimate)
+    if f <= 1.0:
+        return 4
+    if f == 1.5:
+        return 6
+    return 4 * int(f)
+
+
+@dataclass
+class _Track:
+    corners: np.ndarray        # (4, 2) last detected corners
+    velocity: np.ndarray       # (4, 2) corner displacement per frame
+    frame: int                 # frame index of the last detection
+
+
+class TagTracker:
+    """Drop-in for :class:`TagDetector`: ``detect(image)`` returns a list of :class:`Detection`.
+
+    ``stats`` counts ``frames``, ``full_searches`` (full-frame detections), ``roi_found`` and
+    ``roi_missed`` (regions of interest that did / did not yield their tag).
+    """
+
+    def __init__(self, detector: TagDetector, tag_ids: Iterable[int] | None = None, margin: float = 0.6,
+                 min_margin_px: float = 16.0, full_every: int = 0) -> None:
+        if not isinstance(detector, TagDetector):
+            raise ParameterError("tracker.detector", type(detector).__name__, "must be a TagDetector")
+        for name, v in (("margin", margin), ("min_margin_px", min_margin_px)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ParameterError(f"tracker.{name}", v, "must be a finite number >= 0")
+        if isinstance(full_every, bool) or not isinstance(full_every, int) or full_every < 0:
+            raise ParameterError("tracker.full_every", full_every, "must be an integer >= 0 (0: never)")
+        self.detector = detector
+        self.tag_ids = None if tag_ids is None else frozenset(int(i) for i in tag_ids)
+        self.margin, self.min_margin_px, self.full_every = float(margin), float(min_margin_px), full_every
+        self.align = crop_alignment(detector.params["quad_decimate"])
+        self.reset()
+
+    def reset(self) -> None:
+        self._tracks: dict[int, _Track] = {}
+        self._k = 0
+        self.stats = {"frames": 0, "full_searches": 0, "roi_found": 0, "roi_missed": 0}
+        self.last_rois: list[tuple[int, int, int, int]] = []
+
+    # ---- regions of interest ---------------------------------------------------------------------
+    def predict(self, tag_id: int) -> np.ndarray | None:
+        """Predicted corners ``(4, 2)`` of a tracked tag in the next frame (None: not tracked)."""
+        tr = self._tracks.get(tag_id)
+        if tr is None:
+            return None
+        gap = self._k - tr.frame
+        return tr.corners + tr.velocity * gap
+
+    def roi(self, corners: np.ndarray, width: int, height: int, slack: float = 0.0) -> tuple[int, int, int, int] | None:
+        """Aligned crop ``(x0, y0, x1, y1)`` around predicted corners, clipped to the image (None if empty)."""
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        size = float(np.max(hi - lo))
+        pad = max(self.min_margin_px, self.margin * size) + slack
+        a = self.align
+        x0 = max(0, int(math.floor((lo[0] - pad) / a)) * a)
+        y0 = max(0, int(math.floor((lo[1] - pad) / a)) * a)
+        x1 = min(width, int(math.ceil(hi[0] + pad)) + 1)
+        y1 = min(height, int(math.ceil(hi[1] + pad)) + 1)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        return x0, y0, x1, y1
+
+    def _detect_roi(self, img: np.ndarray, tag_id: int, box: tuple[int, int, int, int], pred: np.ndarray) -> Detection | None:
+        x0, y0, x1, y1 = box
+        crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+        best, best_d = None, math.inf
+        for d in self.detector.detect(crop):
+            if d.tag_id != tag_id:
+                continue
+            dist = float(np.abs(d.center + (x0, y0) - pred.mean(axis=0)).max())
+            if dist < best_d:
+                best, best_d = d, dist
+        if best is None:
+            return None
+        off = np.array([x0, y0], dtype=float)
+        return Detection(best.tag_id, best.hamming, best.decision_margin, best.corners + off, best.center + off)
+
+    # ---- per frame ----------------------------------------------------------------------------------
+    def detect(self, image: Any) -> list[Detection]:
+        img = as_gray_uint8(image)
+        H, W = img.shape
+        self.stats["frames"] += 1
+        self.last_rois = []
+        expected = self.tag_ids if self.tag_ids is not None else frozenset(self._tracks)
+        periodic = self.full_every > 0 and self._k % self.full_every == 0
+        full = periodic or not expected or any(i not in self._tracks for i in expected)
+        out: list[Detection] = []
+        if not full:
+            for tid in sorted(expected):
+                pred = self.predict(tid)
+                tr = self._tracks[tid]
+                slack = float(np.abs(tr.velocity).max())  # one frame of motion more: prediction error
+                box = self.roi(pred, W, H, slack)
+                det = None if box is None else self._detect_roi(img, tid, box, pred)
+                if box is not None:
+                    self.last_rois.append(box)
+                if det is None:
+                    self.stats["roi_missed"] += 1
+                    full = True
+                    break
+                self.stats["roi_found"] += 1
+                out.append(det)
+        if full:
+            self.stats["full_searches"] += 1
+            out = self.detector.detect(img)
+        self._update(out)
+        self._k += 1
+        return out
+
+    def _update(self, dets: list[Detection]) -> None:
+        seen: dict[int, Detection] = {}
+        for d in dets:
+            if self.tag_ids is not None and d.tag_id not in self.tag_ids:
+                continue
+            if d.tag_id in seen:  # duplicate id: do not track either (the localizer rejects both)
+                seen[d.tag_id] = None  # type: ignore[assignment]
+                continue
+            seen[d.tag_id] = d
+        tracks: dict[int, _Track] = {}
+        for tid, d in seen.items():
+            if d is None:
+                continue
+            old = self._tracks.get(tid)
+            vel = np.zeros((4, 2))
+            if old is not None:
+                gap = max(1, self._k - old.frame)
+                vel = (d.corners - old.corners) / gap
+            tracks[tid] = _Track(d.corners.copy(), vel, self._k)
+        self._tracks = tracks
