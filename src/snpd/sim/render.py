@@ -43,6 +43,7 @@ from snpd.vision import (
     look_at, planar_to_matrix, rot_x, tag_image, wrap_angle,
 )
 from snpd.vision.localize import FACE_UP, robot_to_tag_matrix
+from snpd.vision.track import TagTracker
 
 __all__ = [
     "RenderOptions", "OverheadRenderer", "RenderedCamera", "make_rendered_camera", "render_frame",
@@ -80,6 +81,7 @@ class RenderOptions:
     exposure_time: float = 0.010
     vignetting: float = 0.15
     texels_per_cell: int = 8
+    noise_bank: int = 4
 
     def __post_init__(self) -> None:
         for k in ("camera_height", "blur_sigma", "read_noise", "shot_noise", "exposure_jitter", "exposure_time", "vignetting"):
@@ -88,6 +90,8 @@ class RenderOptions:
                 raise ParameterError(f"render.{k}", v, "must be a finite number >= 0")
         if self.camera_height <= 0:
             raise ParameterError("render.camera_height", self.camera_height, "must be > 0")
+        if isinstance(self.noise_bank, bool) or not isinstance(self.noise_bank, int) or self.noise_bank < 0:
+            raise ParameterError("render.noise_bank", self.noise_bank, "must be an integer >= 0 (0: fresh noise every frame)")
 
 
 def _patch_homography(Kc: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float],
@@ -130,6 +134,23 @@ class OverheadRenderer:
                          for r in self.robots}
         self._top_tex = self._make_top_texture()
         self.background = self._render_background(rng)
+        L, Wd, _ = o.robot_size
+        h = max(r.mount.height for r in self.robots)
+        self._box_corners = np.array([[sx * 0.5 * L, sy * 0.5 * Wd, z] for z in (0.0, h) for sx, sy in
+                                      ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+        # OpenCV's own kernel size for a float image (GaussianBlur with ksize (0, 0)), made explicit so
+        # the whole-frame and region renderers blur alike
+        self._ksize = (int(round(o.blur_sigma * 8 + 1)) | 1) if o.blur_sigma > 0 else 1
+        self._work = self.background.copy()
+        self._KcCw = self.Kc @ self.camera_from_world[:3]
+        self._cam_pos = self.world_from_camera[:3, 3].copy()
+        self._setup_fast()
+        self._clean = self._optics(self.background.copy())   # the static scene through the lens
+        self._read_var = np.full((self.camera.height, self.camera.width), o.read_noise**2, np.float32)
+        self._bank = None
+        if o.noise_bank > 0:
+            H, W = self.camera.height, self.camera.width
+            self._bank = rng.standard_normal((o.noise_bank + 1) * H * W, dtype=np.float32)
 
     # ---- static parts ----------------------------------------------------------------------
     def _setup_canvas(self) -> None:
@@ -157,8 +178,11 @@ class OverheadRenderer:
         cv2.rectangle(tex, (0, 0), (tex.shape[1] - 1, tex.shape[0] - 1), 0.28, 6)
         return tex
 
-    def _warp(self, canvas: np.ndarray, tex: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float]) -> None:
-        Hm = _patch_homography(self.Kc, camera_from_patch, size_m, (tex.shape[1], tex.shape[0]))
+    def _warp(self, canvas: np.ndarray, tex: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float],
+              Kc: np.ndarray | None = None) -> None:
+        """Warp a planar texture into ``canvas``; ``Kc`` (default: the full canvas's) may be shifted
+        so that ``canvas`` is a sub-rectangle of the canvas."""
+        Hm = _patch_homography(self.Kc if Kc is None else Kc, camera_from_patch, size_m, (tex.shape[1], tex.shape[0]))
         h, w = tex.shape
         corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]]) @ Hm.T
         if np.any(corners[:, 2] <= 0):
@@ -203,7 +227,8 @@ class OverheadRenderer:
         return canvas
 
     # ---- per frame -----------------------------------------------------------------------------
-    def _draw_robot(self, canvas: np.ndarray, robot: RobotTag, pose: np.ndarray) -> None:
+    def _draw_robot(self, canvas: np.ndarray, robot: RobotTag, pose: np.ndarray, Kc: np.ndarray | None = None) -> None:
+        Kc = self.Kc if Kc is None else Kc
         L, Wd, Hb = self.options.robot_size
         h = robot.mount.height
         T = planar_to_matrix(pose)
@@ -220,61 +245,251 @@ class OverheadRenderer:
             if normal @ (cam_pos - wq.mean(axis=0)) <= 0:
                 continue
             cq = wq @ cw[:3, :3].T + cw[:3, 3]
-            px = cq @ self.Kc.T
+            px = cq @ Kc.T
             px = px[:, :2] / px[:, 2:]
             shade = 0.10 + 0.06 * (k % 2)
             cv2.fillConvexPoly(canvas, np.round(px * 16).astype(np.int32), shade, lineType=cv2.LINE_8, shift=4)
         top = T.copy()
         top[:3, :3] = T[:3, :3] @ FACE_UP
         top[:3, 3] = T[:3, :3] @ np.array([0.0, 0.0, h]) + T[:3, 3]
-        self._warp(canvas, self._top_tex, cw @ top, (L, Wd))
+        self._warp(canvas, self._top_tex, cw @ top, (L, Wd), Kc)
         tagT = T @ robot_to_tag_matrix(robot.mount)
-        self._warp(canvas, self._tag_tex[robot.tag_id], cw @ tagT, (robot.tag_size * 1.25, robot.tag_size * 1.25))
+        self._warp(canvas, self._tag_tex[robot.tag_id], cw @ tagT, (robot.tag_size * 1.25, robot.tag_size * 1.25), Kc)
 
-    def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """A greyscale uint8 frame for robot poses ``(n, 3)`` (None: no robots); ``velocities`` ``(n, 3)`` (world-frame
-        d/dt of the poses) adds motion blur over the exposure; ``rng`` adds noise and exposure
-        jitter (without it the frame is noise-free)."""
+    # ---- per frame, fast path ------------------------------------------------------------------
+    def _setup_fast(self) -> None:
+        """Per-robot constants of :meth:`_draw_fast` (the same geometry as :meth:`_draw_robot`)."""
         o = self.options
+        L, Wd, _ = o.robot_size
+        xs, ys = 0.5 * L, 0.5 * Wd
+        base = np.array([[xs, ys], [-xs, ys], [-xs, -ys], [xs, -ys]])
+        self._fast = []
+        for rob in self.robots:
+            h = rob.mount.height
+            quads, centres, normals = [], [], []
+            for k in range(4):
+                a, b = base[k], base[(k + 1) % 4]
+                quads.append([[a[0], a[1], 0, 1], [b[0], b[1], 0, 1], [b[0], b[1], h, 1], [a[0], a[1], h, 1]])
+                centres.append([*(0.5 * (a + b)), 0.5 * h, 1.0])
+                normals.append([*(0.5 * (a + b)), 0.0])
+            top = np.eye(4)
+            top[:3, :3] = FACE_UP
+            top[:3, 3] = (0.0, 0.0, h)
+            tag = robot_to_tag_matrix(rob.mount)
+            s = 0.5 * 1.25 * rob.tag_size
+            tag_pts = tag @ np.array([[-s, -s, 0, 1], [s, -s, 0, 1], [s, s, 0, 1], [-s, s, 0, 1]], dtype=float).T
+            quads_a = np.array(quads, dtype=float).reshape(16, 4).T                       # (4, 16)
+            pts = np.concatenate([quads_a[:, [0, 1, 2, 3, 8, 9, 10, 11]], tag_pts], axis=1)  # box corners + tag patch
+            patches = []
+            for T, tex, size in ((top, self._top_tex, (L, Wd)), (tag, self._tag_tex[rob.tag_id], (rob.tag_size * 1.25,) * 2)):
+                W, H = size
+                w, hh = tex.shape[1], tex.shape[0]
+                A = np.array([[W / w, 0.0, 0.5 * W / w - 0.5 * W], [0.0, H / hh, 0.5 * H / hh - 0.5 * H], [0.0, 0.0, 1.0]])
+                corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, hh - 0.5, 1], [-0.5, hh - 0.5, 1]], dtype=float).T
+                patches.append((T[:, [0, 1, 3]] @ A, tex, corners))
+            shades = [0.10 + 0.06 * (k % 2) for k in range(4)]
+            self._fast.append((quads_a, np.array(centres).T, np.array(normals).T, pts, patches, shades))
+        # canvas pixel -> output pixel, for the output rectangle a canvas rectangle maps to
+        cw, ch = self.canvas_size
+        gu, gv = np.meshgrid(np.arange(cw, dtype=float), np.arange(ch, dtype=float))
+        xn = np.stack([(gu - self.Kc[0, 2]) / self.Kc[0, 0], (gv - self.Kc[1, 2]) / self.Kc[1, 1]], axis=-1)
+        px = self.camera.normalized_to_pixels(xn)
+        self._inv_map = np.ascontiguousarray(np.moveaxis(px, -1, 0))   # (2, ch, cw)
+
+    def _projection(self, pose: np.ndarray) -> np.ndarray:
+        """``Kc cT_w wT_robot`` (3x4) of a planar robot pose."""
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        T = np.array([[c, -s, 0.0, pose[0]], [s, c, 0.0, pose[1]], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        return self._KcCw @ T
+
+    def _draw_fast(self, canvas: np.ndarray, i: int, P: np.ndarray, pose: np.ndarray, x0: int, y0: int) -> None:
+        """:meth:`_draw_robot` of robot ``i`` into ``canvas``, a view of the canvas whose origin is
+        canvas pixel ``(x0, y0)``; ``P`` is :meth:`_projection` of ``pose``."""
+        quads, centres, normals, _, patches, shades = self._fast[i]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        wc = R @ centres[:3] + np.array([[pose[0]], [pose[1]], [0.0]])
+        visible = np.sum((R @ normals) * (self._cam_pos[:, None] - wc), axis=0) > 0
+        if visible.any():
+            q = P @ quads
+            px = (q[:2] / q[2]).T
+            px -= (x0, y0)
+            pts = np.round(px * 16).astype(np.int32)
+            for k in np.flatnonzero(visible):
+                cv2.fillConvexPoly(canvas, pts[4 * k:4 * k + 4], shades[k], lineType=cv2.LINE_8, shift=4)
+        S = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+        SP = S @ P
+        ch, cw = canvas.shape
+        for G, tex, tc in patches:
+            Hm = SP @ G
+            cc = Hm @ tc
+            if np.any(cc[2] <= 0):
+                continue
+            pu, pv = cc[0] / cc[2], cc[1] / cc[2]
+            a0, b0 = max(int(math.floor(pu.min())) - 1, 0), max(int(math.floor(pv.min())) - 1, 0)
+            a1, b1 = min(int(math.ceil(pu.max())) + 2, cw), min(int(math.ceil(pv.max())) + 2, ch)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            Hm[0] -= a0 * Hm[2]
+            Hm[1] -= b0 * Hm[2]
+            roi = np.ascontiguousarray(canvas[b0:b1, a0:a1])
+            roi = cv2.warpPerspective(tex, Hm, (a1 - a0, b1 - b0), dst=roi, flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_TRANSPARENT)
+            canvas[b0:b1, a0:a1] = roi
+
+    def _sub_poses(self, i: int, pose: np.ndarray, vel: np.ndarray | None) -> list[np.ndarray]:
+        """Poses over the exposure: one, or up to 8 sub-exposures when the robot moves (motion blur)."""
+        o = self.options
+        if vel is None or o.exposure_time <= 0:
+            return [pose]
+        # image-plane blur length in pixels (approximate: at the tag's depth)
+        depth = self.world_from_camera[2, 3] - self.robots[i].mount.height
+        blur_px = (math.hypot(vel[0], vel[1]) + abs(vel[2]) * 0.2) * o.exposure_time * self.camera.fx / depth
+        n_sub = int(min(8, max(1, math.ceil(blur_px * 2))))
+        if n_sub == 1:
+            return [pose]
+        return [pose + vel * s * o.exposure_time for s in np.linspace(-0.5, 0.5, n_sub)]
+
+    def _prepare(self, poses: Any, velocities: Any) -> tuple[np.ndarray, list[list[np.ndarray]], np.ndarray]:
         if poses is None:  # the empty scene (calibration)
             poses = np.zeros((0, 3))
         else:
             poses = np.asarray(poses, dtype=float).reshape(len(self.robots), 3)
         if not np.all(np.isfinite(poses)):
             raise ParameterError("poses", poses, "must be finite")
-        canvas = self.background.copy()
+        vels = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1, 3)
         cam_pos = self.world_from_camera[:3, 3]
         order = np.argsort(-np.hypot(poses[:, 0] - cam_pos[0], poses[:, 1] - cam_pos[1]))
+        subs = [self._sub_poses(i, poses[i], None if vels is None else vels[i]) for i in range(len(poses))]
+        return poses, subs, order
+
+    def _optics(self, canvas: np.ndarray) -> np.ndarray:
+        """Lens distortion (remap), optical blur and vignetting of a whole canvas: float32 (H, W)."""
+        img = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
+        if self.options.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (self._ksize, self._ksize), self.options.blur_sigma)
+        img *= self.vignette
+        return img
+
+    def _render_reference(self, subs: list[list[np.ndarray]], order: np.ndarray) -> np.ndarray:
+        """The whole-frame reference renderer: every robot drawn onto a copy of the full canvas, the
+        full canvas remapped and blurred."""
+        n = len(self.robots)
+        canvas = self.background.copy()
         for i in order:
-            pose = poses[i]
-            vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1, 3)[i]
-            n_sub = 1
-            if vel is not None and o.exposure_time > 0:
-                # image-plane blur length in pixels (approximate: at the tag's depth)
-                depth = cam_pos[2] - self.robots[i].mount.height
-                blur_px = (math.hypot(vel[0], vel[1]) + abs(vel[2]) * 0.2) * o.exposure_time * self.camera.fx / depth
-                n_sub = int(min(8, max(1, math.ceil(blur_px * 2))))
-            if n_sub == 1:
-                self._draw_robot(canvas, self.robots[i], pose)
+            if len(subs[i]) == 1:
+                self._draw_robot(canvas, self.robots[i], subs[i][0])
                 continue
             acc = np.zeros_like(canvas)
-            for s in np.linspace(-0.5, 0.5, n_sub):
+            for p in subs[i]:
                 layer = canvas.copy()
-                self._draw_robot(layer, self.robots[i], pose + vel * s * o.exposure_time)
+                self._draw_robot(layer, self.robots[i], p)
                 acc += layer
-            canvas = acc / n_sub
-        img = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
-        if o.blur_sigma > 0:
-            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma)
-        img *= self.vignette
+            canvas = acc / len(subs[i])
+        return self._optics(canvas)
+
+    def _output_rect(self, rect: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+        """Output-image rectangle of the pixels whose value depends on canvas pixels in ``rect``
+        (bilinear remap: canvas x in (x0 - 1, x1)): the bounding box of the distorted image of that
+        region's boundary, plus 2 px, clipped to the image."""
+        x0, y0, x1, y1 = rect
+        cw, ch = self.canvas_size
+        xa, ya, xb, yb = max(x0 - 1, 0), max(y0 - 1, 0), min(x1, cw - 1), min(y1, ch - 1)
+        m = self._inv_map
+        seg = np.concatenate([m[:, ya, xa:xb + 1], m[:, yb, xa:xb + 1], m[:, ya:yb + 1, xa], m[:, ya:yb + 1, xb]], axis=1)
+        lo, hi = seg.min(axis=1), seg.max(axis=1)
+        W, H = self.camera.width, self.camera.height
+        u0, v0 = max(int(math.floor(lo[0])) - 2, 0), max(int(math.floor(lo[1])) - 2, 0)
+        u1, v1 = min(int(math.ceil(hi[0])) + 3, W), min(int(math.ceil(hi[1])) + 3, H)
+        if u1 <= u0 or v1 <= v0:
+            return None
+        return u0, v0, u1, v1
+
+    def _render_regions(self, subs: list[list[np.ndarray]], order: np.ndarray) -> np.ndarray:
+        """The fast renderer, equal to :meth:`_render_reference` up to float round-off (tested): each
+        robot is drawn only inside its canvas rectangle (the bounding box of its box and tag over the
+        exposure), and only the output pixels that depend on those rectangles are remapped, blurred
+        and vignetted; every other pixel is the pre-rendered static scene through the same lens."""
+        out = self._clean.copy()
+        work = self._work
+        cw, ch = self.canvas_size
+        rects = []
+        for i in order:
+            Ps = [self._projection(p) for p in subs[i]]
+            pts = self._fast[i][3]
+            q = np.concatenate([P @ pts for P in Ps], axis=1)
+            if np.any(q[2] <= 1e-6):
+                x0, y0, x1, y1 = 0, 0, cw, ch  # a point behind the camera: the whole canvas
+            else:
+                pu, pv = q[0] / q[2], q[1] / q[2]
+                x0, y0 = max(int(math.floor(pu.min())) - 3, 0), max(int(math.floor(pv.min())) - 3, 0)
+                x1, y1 = min(int(math.ceil(pu.max())) + 4, cw), min(int(math.ceil(pv.max())) + 4, ch)
+                if x1 <= x0 or y1 <= y0:
+                    continue
+            view = work[y0:y1, x0:x1]
+            if len(Ps) == 1:
+                self._draw_fast(view, i, Ps[0], subs[i][0], x0, y0)
+            else:
+                acc = np.zeros_like(view)
+                for P, p in zip(Ps, subs[i]):
+                    layer = view.copy()
+                    self._draw_fast(layer, i, P, p, x0, y0)
+                    acc += layer
+                view[...] = acc / len(Ps)
+            rects.append((x0, y0, x1, y1))
+        sigma, R = self.options.blur_sigma, self._ksize // 2
+        W, H = self.camera.width, self.camera.height
+        for rect in rects:
+            keep = self._output_rect(rect)
+            if keep is None:
+                continue
+            u0, v0, u1, v1 = keep
+            e0, f0, e1, f1 = max(u0 - R, 0), max(v0 - R, 0), min(u1 + R, W), min(v1 + R, H)
+            patch = cv2.remap(work, self.map_x[f0:f1, e0:e1], self.map_y[f0:f1, e0:e1], cv2.INTER_LINEAR)
+            if sigma > 0:
+                patch = cv2.GaussianBlur(patch, (self._ksize, self._ksize), sigma)
+            out[v0:v1, u0:u1] = patch[v0 - f0:v1 - f0, u0 - e0:u1 - e0] * self.vignette[v0:v1, u0:u1]
+        for x0, y0, x1, y1 in rects:
+            work[y0:y1, x0:x1] = self.background[y0:y1, x0:x1]
+        return out
+
+    def _noise_field(self, rng: np.random.Generator) -> np.ndarray:
+        """Standard normal noise ``(H, W)`` float32: fresh (``noise_bank`` 0), or a contiguous window at
+        a random offset into a pre-drawn bank of ``noise_bank`` frames of i.i.d. normals."""
+        H, W = self.camera.height, self.camera.width
+        if self._bank is None:
+            return rng.standard_normal((H, W), dtype=np.float32)
+        k = int(rng.integers(self._bank.size - H * W + 1))
+        return self._bank[k:k + H * W].reshape(H, W)
+
+    def _sensor(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """Exposure jitter, read + shot noise and rounding to 8 bits of a float image (consumed):
+        ``DN = 255 g I + sqrt(read^2 + shot * 255 g I) z``, ``z ~ N(0, 1)`` per pixel."""
+        o = self.options
         gain = 1.0
         if rng is not None:
             gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
-        dn = img * (255.0 * gain)
-        if rng is not None and (o.read_noise > 0 or o.shot_noise > 0):
-            sigma = np.sqrt(o.read_noise**2 + o.shot_noise * np.maximum(dn, 0.0))
-            dn += sigma * rng.standard_normal(dn.shape, dtype=np.float32)
-        return np.clip(dn + 0.5, 0, 255).astype(np.uint8)
+        if rng is None or (o.read_noise == 0 and o.shot_noise == 0):
+            return cv2.convertScaleAbs(img, alpha=255.0 * gain)  # round, saturate (img >= 0)
+        scale = 255.0 * gain
+        sigma = cv2.scaleAdd(img, float(o.shot_noise) * scale, self._read_var)   # shot * DN + read^2 (DN >= 0)
+        cv2.sqrt(sigma, dst=sigma)
+        cv2.multiply(sigma, self._noise_field(rng), dst=sigma)
+        return cv2.addWeighted(img, scale, sigma, 1.0, 0.0, dtype=cv2.CV_8U)  # DN + noise, rounded and saturated
+
+    def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None, *,
+               reference: bool = False) -> np.ndarray:
+        """A greyscale uint8 frame for robot poses ``(n, 3)`` (None: no robots); ``velocities`` ``(n, 3)`` (world-frame
+        d/dt of the poses) adds motion blur over the exposure; ``rng`` adds noise and exposure
+        jitter (without it the frame is noise-free).
+
+        ``reference=True`` draws the whole frame (the original, slower renderer); the default draws
+        only the robots' regions onto the pre-rendered static scene, with the same result up to
+        float round-off (tested).
+        """
+        poses, subs, order = self._prepare(poses, velocities)
+        img = self._render_reference(subs, order) if reference else self._render_regions(subs, order)
+        return self._sensor(img, rng)
 
     def project_points(self, world_points: np.ndarray) -> np.ndarray:
         """Distorted pixel coordinates of world points ``(..., 3)`` in the output image."""
@@ -285,12 +500,15 @@ class OverheadRenderer:
 class RenderedCamera:
     """Camera-in-the-loop measurement with the :class:`snpd.sim.camera_model.ModelCamera` interface.
 
+    ``detector`` is a :class:`TagDetector` (full-frame search on every frame) or a
+    :class:`~snpd.vision.track.TagTracker` (regions of interest; the default of
+    :func:`make_rendered_camera`).
     ``frame(true_poses)`` renders the frame exposed now, detects and localizes it, and returns the
     measurement of the frame exposed ``latency_frames`` earlier as ``(poses (n, 3), valid)``; valid is
     False for frames not yet delivered, dropped frames, and frames where any robot was not found.
     """
 
-    def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector,
+    def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector | TagTracker,
                  rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
                  drop_probability: float = 0.0) -> None:
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
@@ -305,6 +523,8 @@ class RenderedCamera:
         self.reset()
 
     def reset(self) -> None:
+        if hasattr(self.detector, "reset"):  # a TagTracker forgets its tracks
+            self.detector.reset()
         self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
         self._prev: np.ndarray | None = None
         self._k = 0
@@ -349,7 +569,8 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
                          drop_probability: float = 0.0, *, render: RenderOptions | None = None,
                          world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
                          detector: dict[str, Any] | None = None, checks: Checks | None = None,
-                         center: Sequence[float] | None = None, camera_height: float | None = None) -> RenderedCamera:
+                         center: Sequence[float] | None = None, camera_height: float | None = None,
+                         tracking: bool = True) -> RenderedCamera:
     """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
 
     ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
@@ -357,8 +578,13 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     renderer's exact pose), or a 4x4 matrix. ``center`` moves the camera over another floor point
     (and the default reference tag with it); ``camera_height`` overrides the 2.0 m default (the
     paper's circle with a follower 0.6 m behind needs about 3 m to stay in view).
-    ``detector`` holds :class:`TagDetector` keyword arguments. Unknown keywords raise ``TypeError``.
+    ``detector`` holds :class:`TagDetector` keyword arguments. ``tracking`` (default True) detects the
+    robots' tags in regions of interest predicted from the previous frame
+    (:class:`~snpd.vision.track.TagTracker`: the same detections as a full-frame search, several
+    times faster); False searches every full frame. Unknown keywords raise ``TypeError``.
     """
+    if not isinstance(tracking, bool):
+        raise ParameterError("render.tracking", tracking, "must be true or false")
     opts = render or RenderOptions()
     if center is not None:
         ref = opts.reference_tag
@@ -383,7 +609,8 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     else:
         wTc = world_from_camera
     loc = Localizer(renderer.camera, wTc, renderer.robots, checks)
-    return RenderedCamera(renderer, loc, det, rng, rate, latency_frames, drop_probability)
+    finder = TagTracker(det, tag_ids=[r.tag_id for r in renderer.robots]) if tracking else det
+    return RenderedCamera(renderer, loc, finder, rng, rate, latency_frames, drop_probability)
 
 
 def render_frame(poses: Any, options: RenderOptions | None = None, rng: np.random.Generator | None = None,

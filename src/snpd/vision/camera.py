@@ -209,11 +209,23 @@ class CameraModel:
         return self.normalized_to_pixels(P[..., :2] / P[..., 2:3], distort)
 
     def undistort_pixels(self, uv: np.ndarray, iterations: int = 20, tol: float = 1e-15) -> np.ndarray:
-        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates (fixed-point inversion).
+        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates.
 
-        Stops after ``iterations`` steps or as soon as the largest step is below ``tol`` (normalized
-        units; 1e-15 is about 1e-12 px, i.e. converged to round-off).
+        Inverts the lens model by OpenCV's fixed-point iteration (``cv2.undistortPoints``), at most
+        ``iterations`` steps, stopping early once the reprojection error is below ``tol``; agrees with
+        :meth:`_undistort_fixed_point` (the same inversion in numpy) to 1e-15 (tested).
         """
+        uv = np.asarray(uv, dtype=float)
+        if not self.has_distortion or uv.size == 0:
+            return self._undistort_fixed_point(uv, 0)
+        import cv2
+
+        pts = np.ascontiguousarray(uv.reshape(-1, 1, 2))
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(iterations), float(tol))
+        return cv2.undistortPoints(pts, self.K, self.dist, criteria=crit).reshape(uv.shape)
+
+    def _undistort_fixed_point(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
+        """The same inversion in numpy: ``x <- x - (distort(x) - x_d)``, ``iterations`` times."""
         uv = np.asarray(uv, dtype=float)
         xd = np.empty(uv.shape)
         xd[..., 0] = (uv[..., 0] - self.cx) / self.fx
@@ -222,10 +234,7 @@ class CameraModel:
             return xd
         x = xd.copy()
         for _ in range(iterations):
-            err = self.distort_normalized(x) - xd
-            x -= err
-            if err.size == 0 or float(np.abs(err).max()) < tol:
-                break
+            x -= self.distort_normalized(x) - xd
         return x
 
     def camera_info(self) -> dict[str, Any]:

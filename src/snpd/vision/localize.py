@@ -136,24 +136,39 @@ def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from
     """
     T = world_from_camera
     xn = camera.undistort_pixels(np.asarray(corners_px, dtype=float).reshape(4, 2))
-    rays = np.concatenate([xn, np.ones((4, 1))], axis=1) @ T[:3, :3].T
-    o = T[:3, 3]
-    if np.any(rays[:, 2] * (height - o[2]) <= 0):
-        raise ValueError("corner rays do not meet the tag plane in front of the camera")
-    s = (height - o[2]) / rays[:, 2]
-    P = o[:2] + s[:, None] * rays[:, :2]
+    # the four corner rays in the world frame (plain floats: four points, no array overhead)
+    R = T[:3, :3].tolist()
+    ox, oy, oz = float(T[0, 3]), float(T[1, 3]), float(T[2, 3])
+    dz = height - oz
+    P = []
+    for u, v in xn.tolist():
+        rx = R[0][0] * u + R[0][1] * v + R[0][2]
+        ry = R[1][0] * u + R[1][1] * v + R[1][2]
+        rz = R[2][0] * u + R[2][1] * v + R[2][2]
+        if rz * dz <= 0:
+            raise ValueError("corner rays do not meet the tag plane in front of the camera")
+        s = dz / rz
+        P.append((ox + s * rx, oy + s * ry))
     # model corners in the floor frame of a face-up tag: tag (a, b) -> planar (a, -b)
-    m = tag_corners(tag_size)[:, :2] * np.array([1.0, -1.0])
-    pc, mc = P - P.mean(axis=0), m - m.mean(axis=0)
-    dot = float(np.sum(mc * pc))
-    cross = float(np.sum(mc[:, 0] * pc[:, 1] - mc[:, 1] * pc[:, 0]))
+    h = 0.5 * float(tag_size)
+    m = [(-h, -h), (h, -h), (h, h), (-h, h)]  # tag_corners(tag_size)[:, :2] * (1, -1)
+    pmx, pmy = sum(p[0] for p in P) / 4.0, sum(p[1] for p in P) / 4.0
+    mmx, mmy = sum(q[0] for q in m) / 4.0, sum(q[1] for q in m) / 4.0
+    dot = cross = mm = 0.0
+    for (px, py), (qx, qy) in zip(P, m):
+        ax, ay, bx, by = qx - mmx, qy - mmy, px - pmx, py - pmy
+        dot += ax * bx + ay * by
+        cross += ax * by - ay * bx
+        mm += ax * ax + ay * ay
     phi = math.atan2(cross, dot)
-    scale = math.hypot(dot, cross) / float(np.sum(mc * mc))
-    R = rot_z(phi)[:2, :2]
-    t = P.mean(axis=0) - R @ m.mean(axis=0)
-    resid = P - (m @ R.T + t)
-    rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
-    return np.array([t[0], t[1], float(wrap_angle(phi))]), scale, rms
+    scale = math.hypot(dot, cross) / mm
+    c, sn = math.cos(phi), math.sin(phi)
+    tx, ty = pmx - (c * mmx - sn * mmy), pmy - (sn * mmx + c * mmy)
+    sq = 0.0
+    for (px, py), (qx, qy) in zip(P, m):
+        sq += (px - (c * qx - sn * qy + tx)) ** 2 + (py - (sn * qx + c * qy + ty)) ** 2
+    rms = math.sqrt(sq / 4.0)
+    return np.array([tx, ty, float(wrap_angle(phi))]), scale, rms
 
 
 def tag_pose_pnp(corners_px: np.ndarray, camera: CameraModel, tag_size: float) -> list[np.ndarray]:
@@ -248,14 +263,14 @@ class Localizer:
             return row
         try:
             margin = c.border_margin
-            cu, cv = det.corners[:, 0], det.corners[:, 1]
-            if (cu.min() < margin or cv.min() < margin or cu.max() > self.camera.width - 1 - margin
-                    or cv.max() > self.camera.height - 1 - margin):
+            cu, cv = zip(*det.corners.tolist())
+            if (min(cu) < margin or min(cv) < margin or max(cu) > self.camera.width - 1 - margin
+                    or max(cv) > self.camera.height - 1 - margin):
                 row["status"] = "rejected: tag touches the image border"
                 return row
             cands = [self.world_from_camera @ cT for cT in tag_pose_pnp(det.corners, self.camera, rob.tag_size)]  # eq (13)
             # angle between tag z and world -z; either IPPE solution may be the true one
-            tilts = [math.acos(max(-1.0, min(1.0, -wT[2, 2]))) for wT in cands]
+            tilts = [math.acos(max(-1.0, min(1.0, -float(wT[2, 2])))) for wT in cands]
             wT, tilt = cands[0], min(tilts)
             row["pose_6dof"] = {"world_from_tag": np.round(wT, 5).tolist(), "tilt_deg": round(math.degrees(tilts[0]), 2)}
             if tilt > c.max_tilt:
