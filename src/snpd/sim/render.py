@@ -146,6 +146,7 @@ class OverheadRenderer:
         self._cam_pos = self.world_from_camera[:3, 3].copy()
         self._setup_fast()
         self._clean = self._optics(self.background.copy())   # the static scene through the lens
+        self._frame, self._pasted = self._clean.copy(), []    # the region renderer's output buffer
         self._read_var = np.full((self.camera.height, self.camera.width), o.read_noise**2, np.float32)
         self._bank = None
         if o.noise_bank > 0:
@@ -409,8 +410,12 @@ class OverheadRenderer:
         """The fast renderer, equal to :meth:`_render_reference` up to float round-off (tested): each
         robot is drawn only inside its canvas rectangle (the bounding box of its box and tag over the
         exposure), and only the output pixels that depend on those rectangles are remapped, blurred
-        and vignetted; every other pixel is the pre-rendered static scene through the same lens."""
-        out = self._clean.copy()
+        and vignetted; every other pixel is the pre-rendered static scene through the same lens.
+        Returns the renderer's own buffer, valid until the next call."""
+        out = self._frame  # the static scene except where the previous frame pasted its regions
+        for u0, v0, u1, v1 in self._pasted:
+            out[v0:v1, u0:u1] = self._clean[v0:v1, u0:u1]
+        self._pasted = []
         work = self._work
         cw, ch = self.canvas_size
         rects = []
@@ -449,6 +454,7 @@ class OverheadRenderer:
             if sigma > 0:
                 patch = cv2.GaussianBlur(patch, (self._ksize, self._ksize), sigma)
             out[v0:v1, u0:u1] = patch[v0 - f0:v1 - f0, u0 - e0:u1 - e0] * self.vignette[v0:v1, u0:u1]
+            self._pasted.append(keep)
         for x0, y0, x1, y1 in rects:
             work[y0:y1, x0:x1] = self.background[y0:y1, x0:x1]
         return out
@@ -463,7 +469,7 @@ class OverheadRenderer:
         return self._bank[k:k + H * W].reshape(H, W)
 
     def _sensor(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        """Exposure jitter, read + shot noise and rounding to 8 bits of a float image (consumed):
+        """Exposure jitter, read + shot noise and rounding to 8 bits of a float image (read only):
         ``DN = 255 g I + sqrt(read^2 + shot * 255 g I) z``, ``z ~ N(0, 1)`` per pixel."""
         o = self.options
         gain = 1.0

@@ -152,7 +152,10 @@ class TagDetector:
             self._max_hamming = max_hamming
 
     def detect(self, image: Any) -> list[Detection]:
-        img = as_gray_uint8(image)
+        return self.detect_u8(as_gray_uint8(image))
+
+    def detect_u8(self, img: np.ndarray) -> list[Detection]:
+        """:meth:`detect` of an image already converted by :func:`as_gray_uint8` (no checks)."""
         out: list[Detection] = []
         off = PIXEL_CENTRE_OFFSET
         if self.backend == "apriltag":

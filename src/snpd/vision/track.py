@@ -66,6 +66,7 @@ class _Track:
     corners: np.ndarray        # (4, 2) last detected corners
     velocity: np.ndarray       # (4, 2) corner displacement per frame
     frame: int                 # frame index of the last detection
+    speed: float = 0.0         # largest corner displacement per frame (px)
 
 
 class TagTracker:
@@ -107,14 +108,14 @@ class TagTracker:
 
     def roi(self, corners: np.ndarray, width: int, height: int, slack: float = 0.0) -> tuple[int, int, int, int] | None:
         """Aligned crop ``(x0, y0, x1, y1)`` around predicted corners, clipped to the image (None if empty)."""
-        lo, hi = corners.min(axis=0), corners.max(axis=0)
-        size = float(np.max(hi - lo))
-        pad = max(self.min_margin_px, self.margin * size) + slack
+        us, vs = zip(*corners.tolist())
+        lo_u, hi_u, lo_v, hi_v = min(us), max(us), min(vs), max(vs)
+        pad = max(self.min_margin_px, self.margin * max(hi_u - lo_u, hi_v - lo_v)) + slack
         a = self.align
-        x0 = max(0, int(math.floor((lo[0] - pad) / a)) * a)
-        y0 = max(0, int(math.floor((lo[1] - pad) / a)) * a)
-        x1 = min(width, int(math.ceil(hi[0] + pad)) + 1)
-        y1 = min(height, int(math.ceil(hi[1] + pad)) + 1)
+        x0 = max(0, int(math.floor((lo_u - pad) / a)) * a)
+        y0 = max(0, int(math.floor((lo_v - pad) / a)) * a)
+        x1 = min(width, int(math.ceil(hi_u + pad)) + 1)
+        y1 = min(height, int(math.ceil(hi_v + pad)) + 1)
         if x1 - x0 < 16 or y1 - y0 < 16:
             return None
         return x0, y0, x1, y1
@@ -122,15 +123,13 @@ class TagTracker:
     def _detect_roi(self, img: np.ndarray, tag_id: int, box: tuple[int, int, int, int], pred: np.ndarray) -> Detection | None:
         x0, y0, x1, y1 = box
         crop = np.ascontiguousarray(img[y0:y1, x0:x1])
-        best, best_d = None, math.inf
-        for d in self.detector.detect(crop):
-            if d.tag_id != tag_id:
-                continue
-            dist = float(np.abs(d.center + (x0, y0) - pred.mean(axis=0)).max())
-            if dist < best_d:
-                best, best_d = d, dist
-        if best is None:
+        hits = [d for d in self.detector.detect_u8(crop) if d.tag_id == tag_id]
+        if not hits:
             return None
+        best = hits[0]
+        if len(hits) > 1:  # the one nearest the prediction
+            target = pred.mean(axis=0) - (x0, y0)
+            best = min(hits, key=lambda d: float(np.abs(d.center - target).max()))
         off = np.array([x0, y0], dtype=float)
         return Detection(best.tag_id, best.hamming, best.decision_margin, best.corners + off, best.center + off)
 
@@ -146,9 +145,9 @@ class TagTracker:
         out: list[Detection] = []
         if not full:
             for tid in sorted(expected):
-                pred = self.predict(tid)
                 tr = self._tracks[tid]
-                slack = float(np.abs(tr.velocity).max())  # one frame of motion more: prediction error
+                pred = tr.corners + tr.velocity * (self._k - tr.frame)
+                slack = tr.speed  # one frame of motion more: prediction error
                 box = self.roi(pred, W, H, slack)
                 det = None if box is None else self._detect_roi(img, tid, box, pred)
                 if box is not None:
@@ -161,7 +160,7 @@ class TagTracker:
                 out.append(det)
         if full:
             self.stats["full_searches"] += 1
-            out = self.detector.detect(img)
+            out = self.detector.detect_u8(img)
         self._update(out)
         self._k += 1
         return out
@@ -184,5 +183,5 @@ class TagTracker:
             if old is not None:
                 gap = max(1, self._k - old.frame)
                 vel = (d.corners - old.corners) / gap
-            tracks[tid] = _Track(d.corners.copy(), vel, self._k)
+            tracks[tid] = _Track(d.corners, vel, self._k, float(np.abs(vel).max()))
         self._tracks = tracks
