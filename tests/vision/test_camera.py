@@ -100,3 +100,14 @@ def test_planar_round_trip_and_wrap(x, y, th):
     assert -math.pi < p[2] <= math.pi
     assert p[0] == pytest.approx(x) and p[1] == pytest.approx(y)
     assert float(wrap_angle(p[2] - th)) == pytest.approx(0.0, abs=1e-9) or abs(abs(float(wrap_angle(p[2] - th))) - 2 * math.pi) < 1e-9
+
+
+@pytest.mark.parametrize("dist", [(-0.05, 0.01, 0.0, 0.0, 0.0), (-0.05, 0.01, 0.001, -0.0005, 0.002),
+                                  (-0.2, 0.05, 0.001, 0.0, 0.01, 0.1, 0.01, 0.0)])
+def test_undistort_agrees_with_the_numpy_fixed_point(dist):
+    # cv2.undistortPoints (fast path) and the same fixed-point inversion written in numpy
+    cam = CameraModel(distortion=dist)
+    rng = np.random.default_rng(1)
+    uv = np.column_stack([rng.uniform(-20, 660, 400), rng.uniform(-20, 500, 400)]).reshape(20, 20, 2)
+    np.testing.assert_allclose(cam.undistort_pixels(uv), cam._undistort_fixed_point(uv, 60), atol=1e-10)
+    assert cam.undistort_pixels(np.zeros((0, 2))).shape == (0, 2)
