@@ -125,6 +125,11 @@ class Checks:
             raise ParameterError("checks.max_hamming", self.max_hamming, "must be an integer in [0, 3]")
 
 
+def _wrap(a: float) -> float:
+    """:func:`wrap_angle` of one float, without numpy (the same formula, the same result)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
 def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from_camera: np.ndarray,
                          tag_size: float, height: float) -> tuple[np.ndarray, float, float]:
     """Planar world pose ``(x, y, phi)`` of a face-up tag at ``height`` from its four detected corners.
@@ -168,7 +173,7 @@ def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from
     for (px, py), (qx, qy) in zip(P, m):
         sq += (px - (c * qx - sn * qy + tx)) ** 2 + (py - (sn * qx + c * qy + ty)) ** 2
     rms = math.sqrt(sq / 4.0)
-    return np.array([tx, ty, float(wrap_angle(phi))]), scale, rms
+    return np.array([tx, ty, _wrap(phi)]), scale, rms
 
 
 def tag_pose_pnp(corners_px: np.ndarray, camera: CameraModel, tag_size: float) -> list[np.ndarray]:
@@ -185,9 +190,10 @@ def tag_pose_pnp(corners_px: np.ndarray, camera: CameraModel, tag_size: float) -
         raise ValueError("solvePnP failed")
     out = []
     for rvec, tvec in zip(rvecs, tvecs):
-        T = np.eye(4)
+        T = np.zeros((4, 4))
         T[:3, :3] = cv2.Rodrigues(rvec)[0]
-        T[:3, 3] = np.asarray(tvec).reshape(3)
+        T[:3, 3] = tvec.ravel()
+        T[3, 3] = 1.0
         out.append(T)
     return out
 
@@ -203,7 +209,7 @@ def robot_to_tag_matrix(mount: TagMount) -> np.ndarray:
 def tag_planar_to_robot(tag_pose: np.ndarray, mount: TagMount) -> np.ndarray:
     """Robot planar pose from the tag's planar pose (heading of the tag's x axis) and the mount."""
     x, y, phi = tag_pose
-    th = float(wrap_angle(phi - mount.yaw))
+    th = _wrap(float(phi) - mount.yaw)
     c, s = math.cos(th), math.sin(th)
     return np.array([x - (c * mount.x - s * mount.y), y - (s * mount.x + c * mount.y), th])
 
@@ -313,7 +319,7 @@ class Localizer:
             last = self._last[i]
             if t is not None and last is not None:
                 dt = max(0.0, t - last[0])
-                jump = float(np.hypot(*(pose[:2] - last[1][:2])))
+                jump = math.hypot(pose[0] - last[1][0], pose[1] - last[1][1])
                 if jump > self.checks.max_speed * dt + self.checks.jump_margin:
                     row["status"] = status[i] = f"rejected: jump of {jump:.3f} m in {dt:.3f} s"
                     continue

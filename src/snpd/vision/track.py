@@ -27,10 +27,12 @@ search every ``full_every`` frames.
 
 Defaults and their sources (all "chosen"):
 
-* ``margin`` 0.6: the crop extends the predicted tag's bounding box by 0.6 of its size on each
-  side, so the white quiet zone (1 of 10 cells) and at least two threshold tiles around it lie in
-  the crop, and a prediction error of half a tag still keeps the tag inside.
-* ``min_margin_px`` 16: for small tags (22 px at 3 m) the tile neighbourhood dominates.
+* ``margin`` 0.3: the crop extends the predicted tag's bounding box by 0.3 of its size on each
+  side (plus one frame of the tag's image motion): a prediction error of a quarter of a tag still
+  keeps the tag inside; a larger error is a miss, and the same frame falls back to a full search.
+* ``min_margin_px`` 16: but never less than 16 px, so the white quiet zone (1 of 10 cells) and the
+  3x3 neighbourhood of threshold tiles around the tag's edge (tiles of 8 px at quad_decimate 2) lie
+  inside the crop, which is what makes the corners equal to the full-frame ones.
 * ``full_every`` 0 (never): the twin's set of tags is fixed; set it (e.g. 30, once a second) on a
   real camera to catch duplicate ids and new tags.
 """
@@ -76,7 +78,7 @@ class TagTracker:
     ``roi_missed`` (regions of interest that did / did not yield their tag).
     """
 
-    def __init__(self, detector: TagDetector, tag_ids: Iterable[int] | None = None, margin: float = 0.6,
+    def __init__(self, detector: TagDetector, tag_ids: Iterable[int] | None = None, margin: float = 0.3,
                  min_margin_px: float = 16.0, full_every: int = 0) -> None:
         if not isinstance(detector, TagDetector):
             raise ParameterError("tracker.detector", type(detector).__name__, "must be a TagDetector")
