@@ -113,3 +113,19 @@ def test_closed_loop_runs_with_rendered_camera():
     ok = out["valid"]
     err = np.hypot(*(out["leader_meas"][ok, :2] - out["leader_pose"][np.flatnonzero(ok) - 2, :2]).T)
     assert err.max() < 5e-3  # measurements are the poses of 2 frames earlier
+
+
+def test_pipelined_camera_gives_the_sequential_results():
+    # detection on a worker thread while the loop goes on: the same measurements, frame by frame
+    seq = make_rendered_camera(2, np.random.default_rng(8), world_from_camera="true", pipeline=False, drop_probability=0.1)
+    pip = make_rendered_camera(2, np.random.default_rng(8), world_from_camera="true", pipeline=True, drop_probability=0.1)
+    assert pip.pipeline and not seq.pipeline
+    for k in range(40):
+        p = np.array([[0.01 * k, 0.0, 0.02 * k], [-0.6, 0.005 * k, 0.0]])
+        a, b = seq.frame(p), pip.frame(p)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1] == b[1]
+    assert pip.last_result.all_found and np.array_equal(pip.last_result.poses, seq.last_result.poses)
+    assert pip.stats == seq.stats
+    pip.reset()
+    assert pip.stats["frames"] == 0 and pip.last_result is None

@@ -51,14 +51,13 @@ def noise_std(r: OverheadRenderer, level_img: np.ndarray, frames: int, seed: int
     return float(d.std()), float(np.corrcoef(d[0].ravel(), d[1].ravel())[0, 1])
 
 
-@pytest.mark.parametrize("bank", [0, 4])
-def test_sensor_noise_model(bank):
-    # DN = 255 g I + sqrt(read^2 + shot * DN) z: at DN = 140 sigma = sqrt(2.25 + 7) = 3.04 DN, the
-    # exposure jitter (5 %) adds 140 * 0.05 = 7 DN common to the frame (removed by the frame mean)
-    r = OverheadRenderer(1, RenderOptions(noise_bank=bank, exposure_jitter=0.0), np.random.default_rng(0))
+@pytest.mark.parametrize("bank, shot", [(0, 0.05), (4, 0.05), (4, 0.0)])
+def test_sensor_noise_model(bank, shot):
+    # DN = 255 g I + sqrt(read^2 + shot * DN) z: at DN = 140 sigma = sqrt(2.25 + 7) = 3.04 DN
+    r = OverheadRenderer(1, RenderOptions(noise_bank=bank, exposure_jitter=0.0, shot_noise=shot), np.random.default_rng(0))
     img = np.full((480, 640), 140.0 / 255.0, np.float32)
     std, corr = noise_std(r, img, 4, seed=5)
-    assert abs(std - np.sqrt(1.5**2 + 0.05 * 140)) < 0.05, std
+    assert abs(std - np.sqrt(1.5**2 + shot * 140)) < 0.05, std
     assert abs(corr) < 0.01  # successive frames' noise is not the same field
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
@@ -147,7 +148,6 @@ class OverheadRenderer:
         self._setup_fast()
         self._clean = self._optics(self.background.copy())   # the static scene through the lens
         self._frame, self._pasted = self._clean.copy(), []    # the region renderer's output buffer
-        self._read_var = np.full((self.camera.height, self.camera.width), o.read_noise**2, np.float32)
         self._bank = None
         if o.noise_bank > 0:
             H, W = self.camera.height, self.camera.width
@@ -478,9 +478,14 @@ class OverheadRenderer:
         if rng is None or (o.read_noise == 0 and o.shot_noise == 0):
             return cv2.convertScaleAbs(img, alpha=255.0 * gain)  # round, saturate (img >= 0)
         scale = 255.0 * gain
-        sigma = cv2.scaleAdd(img, float(o.shot_noise) * scale, self._read_var)   # shot * DN + read^2 (DN >= 0)
+        z = self._noise_field(rng)
+        if o.shot_noise == 0:
+            return cv2.addWeighted(img, scale, z, float(o.read_noise), 0.0, dtype=cv2.CV_8U)
+        # sigma = sqrt(read^2 + shot * DN) = sqrt(b) * sqrt(I + read^2 / b), b = shot * 255 g (I >= 0)
+        b = float(o.shot_noise) * scale
+        sigma = cv2.add(img, float(o.read_noise) ** 2 / b)
         cv2.sqrt(sigma, dst=sigma)
-        cv2.multiply(sigma, self._noise_field(rng), dst=sigma)
+        cv2.multiply(sigma, z, dst=sigma, scale=b ** 0.5)
         return cv2.addWeighted(img, scale, sigma, 1.0, 0.0, dtype=cv2.CV_8U)  # DN + noise, rounded and saturated
 
     def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None, *,
@@ -512,32 +517,64 @@ class RenderedCamera:
     ``frame(true_poses)`` renders the frame exposed now, detects and localizes it, and returns the
     measurement of the frame exposed ``latency_frames`` earlier as ``(poses (n, 3), valid)``; valid is
     False for frames not yet delivered, dropped frames, and frames where any robot was not found.
+
+    ``pipeline`` (with ``latency_frames >= 1``): detection and localization of a frame run on one
+    worker thread while the caller goes on (the AprilTag library and OpenCV release the GIL), as a
+    real camera pipeline does; the frame's measurement is waited for only when it is due, so the
+    results are exactly those of the sequential camera (every frame is still rendered, detected and
+    localized, in order, by the same objects). ``last_result`` waits for pending frames.
     """
 
     def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector | TagTracker,
                  rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
-                 drop_probability: float = 0.0) -> None:
+                 drop_probability: float = 0.0, pipeline: bool = False) -> None:
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ParameterError("camera.rate", rate, "must be a finite number > 0 (Hz)")
         if isinstance(latency_frames, bool) or not isinstance(latency_frames, int) or latency_frames < 0:
             raise ParameterError("camera.latency_frames", latency_frames, "must be an integer >= 0")
         if not (isinstance(drop_probability, (int, float)) and 0 <= drop_probability < 1):
             raise ParameterError("camera.drop_probability", drop_probability, "must be in [0, 1)")
+        if not isinstance(pipeline, bool):
+            raise ParameterError("render.pipeline", pipeline, "must be true or false")
         self.renderer, self.localizer, self.detector = renderer, localizer, detector
         self.rng, self.rate, self.latency_frames, self.drop_probability = rng, float(rate), latency_frames, float(drop_probability)
+        self.pipeline = pipeline
+        self._executor: ThreadPoolExecutor | None = None
         self.camera_info = renderer.camera.camera_info()
+        self._queue: deque[Any] = deque()
         self.reset()
 
+    def _drain(self) -> None:
+        """Wait for every frame still being detected (in order)."""
+        for item in self._queue:
+            if isinstance(item, Future):
+                item.result()
+
+    @property
+    def last_result(self):
+        """The :class:`~snpd.vision.LocateResult` of the newest rendered frame (None before the first)."""
+        self._drain()
+        return self._last_result
+
     def reset(self) -> None:
+        self._drain()
         if hasattr(self.detector, "reset"):  # a TagTracker forgets its tracks
             self.detector.reset()
-        self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._queue = deque()
         self._prev: np.ndarray | None = None
         self._k = 0
         self.localizer.reset()
         self.last_image: np.ndarray | None = None
-        self.last_result = None
+        self._last_result = None
         self.stats = {"frames": 0, "dropped": 0, "incomplete": 0}
+
+    def _measure(self, img: np.ndarray, t: float) -> tuple[np.ndarray, np.bool_]:
+        res = self.localizer.locate(self.detector.detect(img), t=t)
+        self._last_result = res
+        ok = res.all_found
+        if not ok:
+            self.stats["incomplete"] += 1
+        return res.poses, np.bool_(ok)
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         true_poses = np.asarray(true_poses, dtype=float)
@@ -553,22 +590,22 @@ class RenderedCamera:
         t = self._k / self.rate
         self._k += 1
         self.stats["frames"] += 1
-        meas = np.full((n, 3), np.nan)
-        ok = False
         if self.rng.random() < self.drop_probability:
             self.stats["dropped"] += 1
+            self._queue.append((np.full((n, 3), np.nan), np.bool_(False)))
         else:
             img = self.renderer.render(true_poses, vel, self.rng)
             self.last_image = img
-            res = self.localizer.locate(self.detector.detect(img), t=t)
-            self.last_result = res
-            meas, ok = res.poses, res.all_found
-            if not ok:
-                self.stats["incomplete"] += 1
-        self._queue.append((meas, np.bool_(ok)))
+            if self.pipeline and self.latency_frames > 0:
+                if self._executor is None:
+                    self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snpd-detect")
+                self._queue.append(self._executor.submit(self._measure, img, t))
+            else:
+                self._queue.append(self._measure(img, t))
         if len(self._queue) <= self.latency_frames:
             return np.full((n, 3), np.nan), np.bool_(False)
-        return self._queue.popleft()
+        item = self._queue.popleft()
+        return item.result() if isinstance(item, Future) else item
 
 
 def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
@@ -576,7 +613,7 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
                          world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
                          detector: dict[str, Any] | None = None, checks: Checks | None = None,
                          center: Sequence[float] | None = None, camera_height: float | None = None,
-                         tracking: bool = True) -> RenderedCamera:
+                         tracking: bool = True, pipeline: bool = True) -> RenderedCamera:
     """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
 
     ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
@@ -587,7 +624,9 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     ``detector`` holds :class:`TagDetector` keyword arguments. ``tracking`` (default True) detects the
     robots' tags in regions of interest predicted from the previous frame
     (:class:`~snpd.vision.track.TagTracker`: the same detections as a full-frame search, several
-    times faster); False searches every full frame. Unknown keywords raise ``TypeError``.
+    times faster); False searches every full frame. ``pipeline`` (default True) detects and
+    localizes each frame on a worker thread while the loop goes on (identical results, see
+    :class:`RenderedCamera`). Unknown keywords raise ``TypeError``.
     """
     if not isinstance(tracking, bool):
         raise ParameterError("render.tracking", tracking, "must be true or false")
@@ -616,7 +655,7 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
         wTc = world_from_camera
     loc = Localizer(renderer.camera, wTc, renderer.robots, checks)
     finder = TagTracker(det, tag_ids=[r.tag_id for r in renderer.robots]) if tracking else det
-    return RenderedCamera(renderer, loc, finder, rng, rate, latency_frames, drop_probability)
+    return RenderedCamera(renderer, loc, finder, rng, rate, latency_frames, drop_probability, pipeline)
 
 
 def render_frame(poses: Any, options: RenderOptions | None = None, rng: np.random.Generator | None = None,

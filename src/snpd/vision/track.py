@@ -30,7 +30,7 @@ Defaults and their sources (all "chosen"):
 * ``margin`` 0.3: the crop extends the predicted tag's bounding box by 0.3 of its size on each
   side (plus one frame of the tag's image motion): a prediction error of a quarter of a tag still
   keeps the tag inside; a larger error is a miss, and the same frame falls back to a full search.
-* ``min_margin_px`` 16: but never less than 16 px, so the white quiet zone (1 of 10 cells) and the
+* ``min_margin_px`` 16: but never less than 16 px (nor two threshold tiles), so the white quiet zone (1 of 10 cells) and the
   3x3 neighbourhood of threshold tiles around the tag's edge (tiles of 8 px at quad_decimate 2) lie
   inside the crop, which is what makes the corners equal to the full-frame ones.
 * ``full_every`` 0 (never): the twin's set of tags is fixed; set it (e.g. 30, once a second) on a
@@ -112,7 +112,7 @@ class TagTracker:
         """Aligned crop ``(x0, y0, x1, y1)`` around predicted corners, clipped to the image (None if empty)."""
         us, vs = zip(*corners.tolist())
         lo_u, hi_u, lo_v, hi_v = min(us), max(us), min(vs), max(vs)
-        pad = max(self.min_margin_px, self.margin * max(hi_u - lo_u, hi_v - lo_v)) + slack
+        pad = max(self.min_margin_px, 2.0 * self.align, self.margin * max(hi_u - lo_u, hi_v - lo_v)) + slack
         a = self.align
         x0 = max(0, int(math.floor((lo_u - pad) / a)) * a)
         y0 = max(0, int(math.floor((lo_v - pad) / a)) * a)
