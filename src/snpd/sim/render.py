@@ -267,29 +267,28 @@ class OverheadRenderer:
         self._fast = []
         for rob in self.robots:
             h = rob.mount.height
-            quads, centres, normals = [], [], []
+            quads, faces = [], []
             for k in range(4):
                 a, b = base[k], base[(k + 1) % 4]
-                quads.append([[a[0], a[1], 0, 1], [b[0], b[1], 0, 1], [b[0], b[1], h, 1], [a[0], a[1], h, 1]])
-                centres.append([*(0.5 * (a + b)), 0.5 * h, 1.0])
-                normals.append([*(0.5 * (a + b)), 0.0])
+                quads += [[a[0], a[1], 0, 1], [b[0], b[1], 0, 1], [b[0], b[1], h, 1], [a[0], a[1], h, 1]]
+                n = 0.5 * (a + b)                      # outward normal (robot frame, horizontal) ...
+                faces.append((float(n[0]), float(n[1]), float(n @ n), 0.10 + 0.06 * (k % 2)))  # ... and n . centre
             top = np.eye(4)
             top[:3, :3] = FACE_UP
             top[:3, 3] = (0.0, 0.0, h)
-            tag = robot_to_tag_matrix(rob.mount)
-            s = 0.5 * 1.25 * rob.tag_size
-            tag_pts = tag @ np.array([[-s, -s, 0, 1], [s, -s, 0, 1], [s, s, 0, 1], [-s, s, 0, 1]], dtype=float).T
-            quads_a = np.array(quads, dtype=float).reshape(16, 4).T                       # (4, 16)
-            pts = np.concatenate([quads_a[:, [0, 1, 2, 3, 8, 9, 10, 11]], tag_pts], axis=1)  # box corners + tag patch
-            patches = []
-            for T, tex, size in ((top, self._top_tex, (L, Wd)), (tag, self._tag_tex[rob.tag_id], (rob.tag_size * 1.25,) * 2)):
+            Gs, texs, corners = [], [], []
+            for T, tex, size in ((top, self._top_tex, (L, Wd)),
+                                 (robot_to_tag_matrix(rob.mount), self._tag_tex[rob.tag_id], (rob.tag_size * 1.25,) * 2)):
                 W, H = size
                 w, hh = tex.shape[1], tex.shape[0]
                 A = np.array([[W / w, 0.0, 0.5 * W / w - 0.5 * W], [0.0, H / hh, 0.5 * H / hh - 0.5 * H], [0.0, 0.0, 1.0]])
-                corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, hh - 0.5, 1], [-0.5, hh - 0.5, 1]], dtype=float).T
-                patches.append((T[:, [0, 1, 3]] @ A, tex, corners))
-            shades = [0.10 + 0.06 * (k % 2) for k in range(4)]
-            self._fast.append((quads_a, np.array(centres).T, np.array(normals).T, pts, patches, shades))
+                tc = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, hh - 0.5, 1], [-0.5, hh - 0.5, 1]], dtype=float).T
+                G = T[:, [0, 1, 3]] @ A               # texture pixel -> robot frame (homogeneous)
+                Gs.append(G)
+                texs.append(tex)
+                corners.append(G @ tc)                # the texture's corners in the robot frame
+            X = np.concatenate([np.array(quads, dtype=float).T, *corners], axis=1)   # (4, 24)
+            self._fast.append((X, np.concatenate(Gs, axis=1), tuple(texs), tuple(faces)))
         # canvas pixel -> output pixel, for the output rectangle a canvas rectangle maps to
         cw, ch = self.canvas_size
         gu, gv = np.meshgrid(np.arange(cw, dtype=float), np.arange(ch, dtype=float))
@@ -303,38 +302,38 @@ class OverheadRenderer:
         T = np.array([[c, -s, 0.0, pose[0]], [s, c, 0.0, pose[1]], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
         return self._KcCw @ T
 
-    def _draw_fast(self, canvas: np.ndarray, i: int, P: np.ndarray, pose: np.ndarray, x0: int, y0: int) -> None:
-        """:meth:`_draw_robot` of robot ``i`` into ``canvas``, a view of the canvas whose origin is
-        canvas pixel ``(x0, y0)``; ``P`` is :meth:`_projection` of ``pose``."""
-        quads, centres, normals, _, patches, shades = self._fast[i]
+    def _draw_fast(self, canvas: np.ndarray, i: int, pose: np.ndarray, P: np.ndarray, Q: np.ndarray, px: np.ndarray,
+                   ox: int = 0, oy: int = 0) -> None:
+        """:meth:`_draw_robot` of robot ``i`` at ``pose`` into ``canvas`` whose pixel (0, 0) is canvas
+        pixel ``(ox, oy)``; ``P`` is :meth:`_projection`, ``Q = P X`` and ``px`` its pixels (2, 24)."""
+        X, G, texs, faces = self._fast[i]
+        # visible side faces: normal . (camera - face centre) > 0, in the robot frame
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        wc = R @ centres[:3] + np.array([[pose[0]], [pose[1]], [0.0]])
-        visible = np.sum((R @ normals) * (self._cam_pos[:, None] - wc), axis=0) > 0
-        if visible.any():
-            q = P @ quads
-            px = (q[:2] / q[2]).T
-            px -= (x0, y0)
-            pts = np.round(px * 16).astype(np.int32)
-            for k in np.flatnonzero(visible):
-                cv2.fillConvexPoly(canvas, pts[4 * k:4 * k + 4], shades[k], lineType=cv2.LINE_8, shift=4)
-        S = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-        SP = S @ P
+        dx, dy = self._cam_pos[0] - pose[0], self._cam_pos[1] - pose[1]
+        cx, cy = c * dx + s * dy, -s * dx + c * dy
+        pts = None
+        for k, (nx, ny, nc, shade) in enumerate(faces):
+            if nx * cx + ny * cy - nc > 0:
+                if pts is None:
+                    q = px[:, :16].T - (ox, oy)
+                    pts = np.round(q * 16).astype(np.int32)
+                cv2.fillConvexPoly(canvas, pts[4 * k:4 * k + 4], shade, lineType=cv2.LINE_8, shift=4)
+        Hs = P @ G
         ch, cw = canvas.shape
-        for G, tex, tc in patches:
-            Hm = SP @ G
-            cc = Hm @ tc
-            if np.any(cc[2] <= 0):
+        for j in range(2):
+            sl = slice(16 + 4 * j, 20 + 4 * j)
+            if not np.all(Q[2, sl] > 0):
                 continue
-            pu, pv = cc[0] / cc[2], cc[1] / cc[2]
-            a0, b0 = max(int(math.floor(pu.min())) - 1, 0), max(int(math.floor(pv.min())) - 1, 0)
-            a1, b1 = min(int(math.ceil(pu.max())) + 2, cw), min(int(math.ceil(pv.max())) + 2, ch)
+            pu, pv = px[0, sl], px[1, sl]
+            a0, b0 = max(int(math.floor(pu.min())) - ox - 1, 0), max(int(math.floor(pv.min())) - oy - 1, 0)
+            a1, b1 = min(int(math.ceil(pu.max())) - ox + 2, cw), min(int(math.ceil(pv.max())) - oy + 2, ch)
             if a1 <= a0 or b1 <= b0:
                 continue
-            Hm[0] -= a0 * Hm[2]
-            Hm[1] -= b0 * Hm[2]
+            Hm = Hs[:, 3 * j:3 * j + 3].copy()
+            Hm[0] -= (a0 + ox) * Hm[2]
+            Hm[1] -= (b0 + oy) * Hm[2]
             roi = np.ascontiguousarray(canvas[b0:b1, a0:a1])
-            roi = cv2.warpPerspective(tex, Hm, (a1 - a0, b1 - b0), dst=roi, flags=cv2.INTER_LINEAR,
+            roi = cv2.warpPerspective(texs[j], Hm, (a1 - a0, b1 - b0), dst=roi, flags=cv2.INTER_LINEAR,
                                       borderMode=cv2.BORDER_TRANSPARENT)
             canvas[b0:b1, a0:a1] = roi
 
@@ -420,27 +419,32 @@ class OverheadRenderer:
         cw, ch = self.canvas_size
         rects = []
         for i in order:
-            Ps = [self._projection(p) for p in subs[i]]
-            pts = self._fast[i][3]
-            q = np.concatenate([P @ pts for P in Ps], axis=1)
-            if np.any(q[2] <= 1e-6):
+            X = self._fast[i][0]
+            proj = []
+            for p in subs[i]:
+                P = self._projection(p)
+                Q = P @ X
+                proj.append((p, P, Q, Q[:2] / Q[2]))
+            Qz = np.concatenate([q[2][2] for q in proj]) if len(proj) > 1 else proj[0][2][2]
+            if Qz.min() <= 1e-6:
                 x0, y0, x1, y1 = 0, 0, cw, ch  # a point behind the camera: the whole canvas
             else:
-                pu, pv = q[0] / q[2], q[1] / q[2]
-                x0, y0 = max(int(math.floor(pu.min())) - 3, 0), max(int(math.floor(pv.min())) - 3, 0)
-                x1, y1 = min(int(math.ceil(pu.max())) + 4, cw), min(int(math.ceil(pv.max())) + 4, ch)
+                pxs = np.concatenate([q[3] for q in proj], axis=1) if len(proj) > 1 else proj[0][3]
+                lo, hi = pxs.min(axis=1), pxs.max(axis=1)
+                x0, y0 = max(int(math.floor(lo[0])) - 3, 0), max(int(math.floor(lo[1])) - 3, 0)
+                x1, y1 = min(int(math.ceil(hi[0])) + 4, cw), min(int(math.ceil(hi[1])) + 4, ch)
                 if x1 <= x0 or y1 <= y0:
                     continue
-            view = work[y0:y1, x0:x1]
-            if len(Ps) == 1:
-                self._draw_fast(view, i, Ps[0], subs[i][0], x0, y0)
-            else:
+            if len(proj) == 1:
+                self._draw_fast(work, i, *proj[0])
+            else:  # motion blur: the mean of the sub-exposures, over this robot's rectangle
+                view = work[y0:y1, x0:x1]
                 acc = np.zeros_like(view)
-                for P, p in zip(Ps, subs[i]):
+                for p, P, Q, px in proj:
                     layer = view.copy()
-                    self._draw_fast(layer, i, P, p, x0, y0)
+                    self._draw_fast(layer, i, p, P, Q, px, x0, y0)
                     acc += layer
-                view[...] = acc / len(Ps)
+                view[...] = acc / len(proj)
             rects.append((x0, y0, x1, y1))
         sigma, R = self.options.blur_sigma, self._ksize // 2
         W, H = self.camera.width, self.camera.height
