@@ -86,18 +86,25 @@ def test_a_jump_is_caught_in_the_same_frame():
     assert trk.stats["roi_missed"] == 1 and trk.stats["full_searches"] == 2
 
 
-def test_a_tag_leaving_and_returning_is_found_when_full_frame_finds_it():
+@pytest.mark.parametrize("every", [1, 2, 3])
+def test_a_tag_leaving_and_returning_is_found_when_full_frame_finds_it(every):
     rng = np.random.default_rng(3)
     r = OverheadRenderer(2, None, rng)
-    det, trk = TagDetector(), TagTracker(TagDetector(), tag_ids=[0, 1])
-    xs = np.concatenate([np.linspace(0.3, 1.6, 25), np.linspace(1.6, 0.3, 25)])  # robot 1 leaves the view and returns
+    det, trk = TagDetector(), TagTracker(TagDetector(), tag_ids=[0, 1], lost_search_every=every)
+    # robot 1 leaves the view to the right and comes back; it jumps back in at frame 40
+    xs = np.concatenate([np.linspace(0.3, 1.6, 25), np.linspace(1.6, 1.0, 15), np.linspace(0.2, 0.5, 10)])
     seen_full, seen_trk = [], []
     for x in xs:
         img = r.render(np.array([[-0.5, 0.0, 0.3], [x, 0.1, 0.0]]), None, rng)
         seen_full.append(1 in {d.tag_id for d in det.detect(img)})
         seen_trk.append(1 in {d.tag_id for d in trk.detect(img)})
     assert not all(seen_full) and any(seen_full)  # it really left
-    assert seen_trk == seen_full
+    late = [f and not t for f, t in zip(seen_full, seen_trk)]
+    assert not any(t and not f for f, t in zip(seen_full, seen_trk))
+    longest = max((len(run) for run in "".join("x" if v else "." for v in late).split(".")), default=0)
+    assert longest <= every - 1, late
+    if every == 1:
+        assert seen_trk == seen_full
 
 
 def test_periodic_full_search_and_untracked_ids():

@@ -6,12 +6,15 @@ the tag is in the next frame (constant velocity in the image), and runs the same
 :class:`~snpd.vision.detect.TagDetector` only on a small crop around each prediction. It falls back
 to a full-frame search
 
-* at start and after :meth:`TagTracker.reset`,
-* whenever an expected tag has no track (it was not seen in the previous frame), and
-* in the same frame, whenever a region of interest does not yield its tag,
-
-so a tag that a full-frame search finds is never missing from the tracker's output because of the
-tracking itself: in the frame where its region misses it, the full-frame search runs at once.
+* at start and after :meth:`TagTracker.reset`;
+* in the same frame, whenever a region of interest does not yield its tag: a tag seen in the
+  previous frame is never lost because of the tracking;
+* while an expected tag is missing (out of view, occluded, never seen): on every
+  ``lost_search_every``-th frame (default 2), and on the frames between, in a crop around where it
+  was last seen that grows with the time since (by up to 48 px). A tag that comes back is found in
+  the frame where full-frame detection finds it or the next one: it is never lost for more than
+  ``lost_search_every - 1`` frames (one, the issue's criterion); ``lost_search_every=1`` searches
+  every frame while a tag is missing, at the cost of a full search per frame.
 
 Equal results: the detector decimates the image (``quad_decimate``) and thresholds it in 4x4 tiles
 of the decimated image, both anchored at the image origin. Crops start at multiples of the tile
@@ -33,6 +36,8 @@ Defaults and their sources (all "chosen"):
 * ``min_margin_px`` 16: but never less than 16 px (nor two threshold tiles), so the white quiet zone (1 of 10 cells) and the
   3x3 neighbourhood of threshold tiles around the tag's edge (tiles of 8 px at quad_decimate 2) lie
   inside the crop, which is what makes the corners equal to the full-frame ones.
+* ``lost_search_every`` 2: halves the cost of the frames in which a robot is out of view (the
+  paper's experiment has a follower leave the view for about 4 s) within the one-frame criterion.
 * ``full_every`` 0 (never): the twin's set of tags is fixed; set it (e.g. 30, once a second) on a
   real camera to catch duplicate ids and new tags.
 """
@@ -49,6 +54,8 @@ from snpd.errors import ParameterError
 from snpd.vision.detect import Detection, TagDetector, as_gray_uint8
 
 __all__ = ["TagTracker", "crop_alignment"]
+
+_LOST_SLACK_MAX = 48.0  # px: how far the search around a missing tag's last position grows
 
 
 def crop_alignment(quad_decimate: float) -> int:
@@ -79,7 +86,7 @@ class TagTracker:
     """
 
     def __init__(self, detector: TagDetector, tag_ids: Iterable[int] | None = None, margin: float = 0.3,
-                 min_margin_px: float = 16.0, full_every: int = 0) -> None:
+                 min_margin_px: float = 16.0, full_every: int = 0, lost_search_every: int = 2) -> None:
         if not isinstance(detector, TagDetector):
             raise ParameterError("tracker.detector", type(detector).__name__, "must be a TagDetector")
         for name, v in (("margin", margin), ("min_margin_px", min_margin_px)):
@@ -87,14 +94,19 @@ class TagTracker:
                 raise ParameterError(f"tracker.{name}", v, "must be a finite number >= 0")
         if isinstance(full_every, bool) or not isinstance(full_every, int) or full_every < 0:
             raise ParameterError("tracker.full_every", full_every, "must be an integer >= 0 (0: never)")
+        if isinstance(lost_search_every, bool) or not isinstance(lost_search_every, int) or lost_search_every < 1:
+            raise ParameterError("tracker.lost_search_every", lost_search_every, "must be an integer >= 1")
         self.detector = detector
         self.tag_ids = None if tag_ids is None else frozenset(int(i) for i in tag_ids)
         self.margin, self.min_margin_px, self.full_every = float(margin), float(min_margin_px), full_every
+        self.lost_search_every = lost_search_every
         self.align = crop_alignment(detector.params["quad_decimate"])
         self.reset()
 
     def reset(self) -> None:
         self._tracks: dict[int, _Track] = {}
+        self._lost: dict[int, _Track] = {}   # last track of tags missing since
+        self._last_full: int | None = None
         self._k = 0
         self.stats = {"frames": 0, "full_searches": 0, "roi_found": 0, "roi_missed": 0}
         self.last_rois: list[tuple[int, int, int, int]] = []
@@ -142,48 +154,70 @@ class TagTracker:
         self.stats["frames"] += 1
         self.last_rois = []
         expected = self.tag_ids if self.tag_ids is not None else frozenset(self._tracks)
+        missing = [i for i in sorted(expected) if i not in self._tracks]
         periodic = self.full_every > 0 and self._k % self.full_every == 0
-        full = periodic or not expected or any(i not in self._tracks for i in expected)
+        full = (periodic or not expected or self._last_full is None
+                or (bool(missing) and self._k - self._last_full >= self.lost_search_every))
         out: list[Detection] = []
         if not full:
             for tid in sorted(expected):
-                tr = self._tracks[tid]
+                tr = self._tracks.get(tid)
+                if tr is None:
+                    continue
                 pred = tr.corners + tr.velocity * (self._k - tr.frame)
                 slack = tr.speed  # one frame of motion more: prediction error
                 box = self.roi(pred, W, H, slack)
                 det = None if box is None else self._detect_roi(img, tid, box, pred)
                 if box is not None:
                     self.last_rois.append(box)
-                if det is None:
+                if det is None:  # lost just now: search the whole frame at once
                     self.stats["roi_missed"] += 1
                     full = True
                     break
                 self.stats["roi_found"] += 1
                 out.append(det)
+        if not full:
+            # tags missing since earlier frames: between full searches, look where they were last seen
+            for tid in missing:
+                tr = self._lost.get(tid)
+                if tr is None:
+                    continue
+                gap = self._k - tr.frame
+                box = self.roi(tr.corners, W, H, min(_LOST_SLACK_MAX, (tr.speed + 1.0) * gap))
+                det = None if box is None else self._detect_roi(img, tid, box, tr.corners)
+                if box is not None:
+                    self.last_rois.append(box)
+                if det is not None:
+                    self.stats["roi_found"] += 1
+                    out.append(det)
         if full:
             self.stats["full_searches"] += 1
+            self._last_full = self._k
             out = self.detector.detect_u8(img)
         self._update(out)
         self._k += 1
         return out
 
     def _update(self, dets: list[Detection]) -> None:
-        seen: dict[int, Detection] = {}
+        seen: dict[int, Detection | None] = {}
         for d in dets:
             if self.tag_ids is not None and d.tag_id not in self.tag_ids:
                 continue
             if d.tag_id in seen:  # duplicate id: do not track either (the localizer rejects both)
-                seen[d.tag_id] = None  # type: ignore[assignment]
+                seen[d.tag_id] = None
                 continue
             seen[d.tag_id] = d
         tracks: dict[int, _Track] = {}
         for tid, d in seen.items():
             if d is None:
                 continue
-            old = self._tracks.get(tid)
+            old = self._tracks.get(tid) or self._lost.pop(tid, None)
             vel = np.zeros((4, 2))
             if old is not None:
                 gap = max(1, self._k - old.frame)
                 vel = (d.corners - old.corners) / gap
             tracks[tid] = _Track(d.corners, vel, self._k, float(np.abs(vel).max()))
+        for tid, tr in self._tracks.items():
+            if tid not in tracks:
+                self._lost[tid] = tr
         self._tracks = tracks
