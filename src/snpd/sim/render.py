@@ -472,17 +472,25 @@ class OverheadRenderer:
         k = int(rng.integers(self._bank.size - H * W + 1))
         return self._bank[k:k + H * W].reshape(H, W)
 
-    def _sensor(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
-        """Exposure jitter, read + shot noise and rounding to 8 bits of a float image (read only):
+    def sensor_draws(self, rng: np.random.Generator | None) -> tuple[float, np.ndarray | None]:
+        """The random parts of one frame's sensor model, drawn from ``rng`` in a fixed order: the
+        exposure gain ``g`` and the standard normal field ``z`` (None: noise-free)."""
+        o = self.options
+        if rng is None:
+            return 1.0, None
+        gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
+        if o.read_noise == 0 and o.shot_noise == 0:
+            return gain, None
+        return gain, self._noise_field(rng)
+
+    def apply_sensor(self, img: np.ndarray, draws: tuple[float, np.ndarray | None]) -> np.ndarray:
+        """Exposure, read + shot noise and rounding to 8 bits of a float image (read only):
         ``DN = 255 g I + sqrt(read^2 + shot * 255 g I) z``, ``z ~ N(0, 1)`` per pixel."""
         o = self.options
-        gain = 1.0
-        if rng is not None:
-            gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
-        if rng is None or (o.read_noise == 0 and o.shot_noise == 0):
-            return cv2.convertScaleAbs(img, alpha=255.0 * gain)  # round, saturate (img >= 0)
+        gain, z = draws
         scale = 255.0 * gain
-        z = self._noise_field(rng)
+        if z is None:
+            return cv2.convertScaleAbs(img, alpha=scale)  # round, saturate (img >= 0)
         if o.shot_noise == 0:
             return cv2.addWeighted(img, scale, z, float(o.read_noise), 0.0, dtype=cv2.CV_8U)
         # sigma = sqrt(read^2 + shot * DN) = sqrt(b) * sqrt(I + read^2 / b), b = shot * 255 g (I >= 0)
@@ -491,6 +499,19 @@ class OverheadRenderer:
         cv2.sqrt(sigma, dst=sigma)
         cv2.multiply(sigma, z, dst=sigma, scale=b ** 0.5)
         return cv2.addWeighted(img, scale, sigma, 1.0, 0.0, dtype=cv2.CV_8U)  # DN + noise, rounded and saturated
+
+    def _sensor(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        return self.apply_sensor(img, self.sensor_draws(rng))
+
+    def render_clean(self, poses: Any, velocities: Any = None, *, reference: bool = False, copy: bool = True) -> np.ndarray:
+        """The frame before the sensor model: float32 intensities (H, W) through lens, blur and
+        vignetting. With ``copy=False`` the region renderer's own buffer is returned (valid until the
+        next call)."""
+        poses, subs, order = self._prepare(poses, velocities)
+        if reference:
+            return self._render_reference(subs, order)
+        img = self._render_regions(subs, order)
+        return img.copy() if copy else img
 
     def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None, *,
                reference: bool = False) -> np.ndarray:
@@ -502,9 +523,7 @@ class OverheadRenderer:
         only the robots' regions onto the pre-rendered static scene, with the same result up to
         float round-off (tested).
         """
-        poses, subs, order = self._prepare(poses, velocities)
-        img = self._render_reference(subs, order) if reference else self._render_regions(subs, order)
-        return self._sensor(img, rng)
+        return self._sensor(self.render_clean(poses, velocities, reference=reference, copy=False), rng)
 
     def project_points(self, world_points: np.ndarray) -> np.ndarray:
         """Distorted pixel coordinates of world points ``(..., 3)`` in the output image."""
@@ -522,11 +541,12 @@ class RenderedCamera:
     measurement of the frame exposed ``latency_frames`` earlier as ``(poses (n, 3), valid)``; valid is
     False for frames not yet delivered, dropped frames, and frames where any robot was not found.
 
-    ``pipeline`` (with ``latency_frames >= 1``): detection and localization of a frame run on one
-    worker thread while the caller goes on (the AprilTag library and OpenCV release the GIL), as a
-    real camera pipeline does; the frame's measurement is waited for only when it is due, so the
+    ``pipeline`` (with ``latency_frames >= 1``): the sensor model (its random draws are taken here, in
+    order), detection and localization of a frame run on one worker thread while the caller goes on
+    (the AprilTag library and OpenCV release the GIL), as a real camera pipeline does; the frame's measurement is waited for only when it is due, so the
     results are exactly those of the sequential camera (every frame is still rendered, detected and
-    localized, in order, by the same objects). ``last_result`` waits for pending frames.
+    localized, in order, by the same objects). ``last_image`` and ``last_result`` wait for pending
+    frames.
     """
 
     def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector | TagTracker,
@@ -555,6 +575,12 @@ class RenderedCamera:
                 item.result()
 
     @property
+    def last_image(self) -> np.ndarray | None:
+        """The newest rendered frame, uint8 (None before the first)."""
+        self._drain()
+        return self._last_image
+
+    @property
     def last_result(self):
         """The :class:`~snpd.vision.LocateResult` of the newest rendered frame (None before the first)."""
         self._drain()
@@ -568,11 +594,13 @@ class RenderedCamera:
         self._prev: np.ndarray | None = None
         self._k = 0
         self.localizer.reset()
-        self.last_image: np.ndarray | None = None
+        self._last_image: np.ndarray | None = None
         self._last_result = None
         self.stats = {"frames": 0, "dropped": 0, "incomplete": 0}
 
-    def _measure(self, img: np.ndarray, t: float) -> tuple[np.ndarray, np.bool_]:
+    def _measure(self, clean: np.ndarray, draws: tuple[float, np.ndarray | None], t: float) -> tuple[np.ndarray, np.bool_]:
+        img = self.renderer.apply_sensor(clean, draws)
+        self._last_image = img
         res = self.localizer.locate(self.detector.detect(img), t=t)
         self._last_result = res
         ok = res.all_found
@@ -598,14 +626,15 @@ class RenderedCamera:
             self.stats["dropped"] += 1
             self._queue.append((np.full((n, 3), np.nan), np.bool_(False)))
         else:
-            img = self.renderer.render(true_poses, vel, self.rng)
-            self.last_image = img
-            if self.pipeline and self.latency_frames > 0:
+            piped = self.pipeline and self.latency_frames > 0
+            clean = self.renderer.render_clean(true_poses, vel, copy=piped)
+            draws = self.renderer.sensor_draws(self.rng)  # on this thread: the same random stream as sequentially
+            if piped:
                 if self._executor is None:
-                    self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snpd-detect")
-                self._queue.append(self._executor.submit(self._measure, img, t))
+                    self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snpd-camera")
+                self._queue.append(self._executor.submit(self._measure, clean, draws, t))
             else:
-                self._queue.append(self._measure(img, t))
+                self._queue.append(self._measure(clean, draws, t))
         if len(self._queue) <= self.latency_frames:
             return np.full((n, 3), np.nan), np.bool_(False)
         item = self._queue.popleft()
