@@ -61,6 +61,8 @@ def build(duration: float, seed: int, config: str):
         cam.detector = cam.detector.detector
     elif config == "fresh":
         r._bank = None
+    elif config == "sequential":
+        cam.pipeline = False
     elif config != "default":
         raise ValueError(config)
     cam.reset()
@@ -87,7 +89,7 @@ def profile(duration: float, seed: int) -> dict:
     from snpd.formation import FormationController
     from snpd.sim.loop import run_formation
 
-    s, path, f0, cam, _ = build(duration, seed, "default")
+    s, path, f0, cam, _ = build(duration, seed, "sequential")
     r, det, loc = cam.renderer, cam.detector, cam.localizer
     acc = {"render: robots' regions": 0.0, "render: sensor (exposure, noise, 8 bit)": 0.0, "detection (tracking)": 0.0, "localization": 0.0}
 
@@ -100,7 +102,7 @@ def profile(duration: float, seed: int) -> dict:
         return g
 
     r._render_regions = timed("render: robots' regions", r._render_regions)
-    r._sensor = timed("render: sensor (exposure, noise, 8 bit)", r._sensor)
+    r.apply_sensor = timed("render: sensor (exposure, noise, 8 bit)", r.apply_sensor)
     det.detect = timed("detection (tracking)", det.detect)
     loc.locate = timed("localization", loc.locate)
     t0 = time.perf_counter()
@@ -118,7 +120,7 @@ def profile(duration: float, seed: int) -> dict:
     stages = {k: v / n * 1e3 for k, v in acc.items()}
     stages["loop without camera (controller, robots, records)"] = loop / n * 1e3
     stages["rest of RenderedCamera.frame (queue, pose prep, rng)"] = wall / n * 1e3 - sum(stages.values())
-    return {"total_ms": wall / n * 1e3, "stages": stages}
+    return {"total_ms": wall / n * 1e3, "stages": stages, "duration": duration}
 
 
 def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
@@ -143,9 +145,10 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
     ]
     names = {"before": "before: whole-frame renderer, fresh noise, full-frame detection",
              "regions": "region renderer, noise bank, full-frame detection",
-             "fresh": "region renderer, fresh noise, tracking",
-             "default": "**default**: region renderer, noise bank, tracking"}
-    for key in ("before", "regions", "fresh", "default"):
+             "fresh": "region renderer, fresh noise, tracking, pipelined",
+             "sequential": "region renderer, noise bank, tracking, one thread",
+             "default": "**default**: region renderer, noise bank, tracking, pipelined"}
+    for key in ("before", "regions", "fresh", "sequential", "default"):
         for x in results.get(key, []):
             lines.append(f"| {names[key]} | {x['wall']:.2f} | {x['ms_per_frame']:.2f} | {x['speed']:.1f}× | {x['valid']:.3f} | {x['final_error_mm']:.2f} |")
     before = results["before"][0]["speed"] if results.get("before") else float("nan")
@@ -157,7 +160,7 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         f"calibration from 30 frames) takes {d[0]['setup']:.2f} s once. The tracker ran {d[0]['tracker'].get('full_searches', 0)} "
         f"full-frame searches in {d[0]['tracker'].get('frames', 0)} frames.",
         "",
-        f"### Where the time goes (default, one profiled run: {prof['total_ms']:.2f} ms per frame)",
+        f"### Where the time goes (sequential configuration, one profiled run of {prof['duration']:g} s: {prof['total_ms']:.2f} ms per frame)",
         "",
         "| stage | ms / frame | share |",
         "|---|---|---|",
@@ -172,7 +175,10 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         "the whole-frame renderer to 3e-7, tested). The sensor model still runs on every pixel; its normals come from a "
         "pre-drawn bank (`RenderOptions.noise_bank`, default 4 frames' worth, a random contiguous window per frame: every "
         "pixel's noise is N(0, 1) and independent of its neighbours; `noise_bank=0` draws fresh normals, the `fresh` row). "
-        "Tags are detected in regions of interest predicted from the previous frame (`TagTracker`), localized as before.",
+        "Tags are detected in regions of interest predicted from the previous frame (`TagTracker`), localized as before. "
+        "The camera pipeline runs the sensor model, detection and localization of each frame on a worker thread (the "
+        "AprilTag library and OpenCV release the GIL) while the loop renders the next frame; its measurements are the "
+        "sequential camera's, frame by frame (tested). It helps only when the second core is free.",
         "",
         "The sensor model, the loop outside the camera (not part of the vision code) and the AprilTag library's per-crop "
         "work are the floor of the remaining time; the machine is shared, so single runs vary by tens of per cent.",
@@ -190,13 +196,13 @@ def main() -> None:
     args = ap.parse_args()
     info = machine_info()
     results: dict[str, list[dict]] = {}
-    plan = ["default", "before", "default", "regions", "fresh"] + ["default"] * max(0, args.repeats - 2)
+    plan = ["default", "before", "sequential", "default", "regions", "fresh"] + ["default"] * max(0, args.repeats - 2)
     for config in plan:
         x = run(args.duration, args.seed, config)
         results.setdefault(config, []).append(x)
         print(f"{config:8s}: {x['wall']:.2f} s wall for {args.duration:g} s simulated = {x['speed']:.1f}x real time "
               f"({x['ms_per_frame']:.2f} ms/frame), valid {x['valid']:.3f}, final error {x['final_error_mm']:.2f} mm", flush=True)
-    prof = profile(min(args.duration, 20.0), args.seed)
+    prof = profile(min(args.duration, 10.0), args.seed)
     print("profile (ms/frame):", {k: round(v, 3) for k, v in prof["stages"].items()})
     info["load average (1 min) at end"] = f"{os.getloadavg()[0]:.2f}"
     text = markdown(results, prof, info, args)
