@@ -66,7 +66,10 @@ CASES = {
     "2m": (dict(), dict(), "camera 2.0 m up (renderer default), tags about 33 px, quad_decimate 2 (detector default)"),
     "3m": (dict(camera_height=3.0, center=(0.0, 0.55)), dict(quad_decimate=1.5),
            "camera 3.0 m up over (0, 0.55) (the twin's `snpd reproduce --camera render` set-up), tags about 22 px, quad_decimate 1.5"),
+    "exit": (dict(), dict(), "camera 2.0 m up, quad_decimate 2, robots on a wider ellipse that leaves the field of view "
+             "(tags lost and found again: the tracker's fallbacks at work)"),
 }
+SCALE = {"2m": 1.0, "3m": 1.45, "exit": 1.55}
 
 
 def record(n: int, case: str, frames: int, seed: int):
@@ -81,7 +84,7 @@ def record(n: int, case: str, frames: int, seed: int):
     rng = np.random.default_rng(seed)
     r = OverheadRenderer(n, opts, rng)
     cx, cy = opts.center
-    scale = 1.0 if case == "2m" else 1.45
+    scale = SCALE[case]
     ax, ay = 0.55 * scale, 0.38 * scale
     omega = 0.2 / max(ax, ay)  # about 0.2 m/s along the ellipse, turning ~0.3 rad/s, plus a wiggle
     imgs, truth = [], []
@@ -182,6 +185,8 @@ def markdown(results: list[dict], info: dict[str, str], args) -> str:
                   "|---|---|---|---|---|---|---|"]
         for r in rows:
             ok = "met" if r["ratio"] >= 4 and r["longest_lost_run"] <= 1 else "**missed**"
+            if case == "exit":  # a stress case beyond the target's conditions: report, do not judge the speed
+                ok = "n/a (tags out of view)" if r["longest_lost_run"] <= 1 else "**lost > 1 frame**"
             lines.append(f"| {r['n']} | {r['full_ms']:.2f} | {r['track_ms']:.3f} | {r['ratio']:.1f}× | {ok} | "
                          f"{r['lost']} ({r['longest_lost_run']}) | {r['tracker']['full_searches']} of {r['tracker']['frames']} frames |")
         lines += ["", "| tags | method | localized | position median / p99 / max (mm) | yaw median / p99 / max (deg) |",
@@ -199,8 +204,10 @@ def markdown(results: list[dict], info: dict[str, str], args) -> str:
         "predict a crop (the tag's box plus 0.6 of its size, at least 16 px, plus one frame of motion); crops start at "
         "multiples of the detector's threshold tile (4 × quad_decimate px, 6 for 1.5), so the AprilTag library sees the "
         "same decimated pixels and tiles as in the full frame and returns the same corners. A full-frame search runs "
-        "at start, whenever an expected tag has no track, and in the same frame whenever a crop misses its tag, so "
-        "tracking never loses a tag the full-frame search finds.",
+        "at start, and in the same frame whenever a crop misses its tag, so "
+        "a tag seen in the previous frame is never lost by the tracking. While an expected tag is missing (out of view), "
+        "the full frame is searched every second frame (`lost_search_every=2`) and, between, a growing crop around where "
+        "it was last seen: a returning tag is found in the frame where full-frame detection finds it or the next one.",
         "",
     ]
     return "\n".join(lines)
@@ -211,7 +218,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--cases", default="2m,3m")
+    ap.add_argument("--cases", default="2m,3m,exit")
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_perception.md"))
     args = ap.parse_args()
     info = machine_info()
