@@ -25,6 +25,17 @@ Defaults and their sources:
   ``exposure_time`` 10 ms, ``vignetting`` 0.15: chosen, the order of magnitude of an indoor USB
   camera (a slightly soft lens, a few DN of noise, auto-exposure wobbling by a few per cent,
   10 ms shutter, darker corners).
+* ``noise_bank`` 4: chosen; the read + shot noise's standard normals are drawn once (4 frames'
+  worth, plus one) and each frame takes a contiguous window at a random offset: every pixel's noise
+  is N(0, 1) and independent of its neighbours, successive frames are uncorrelated, and the cost of
+  drawing 307,200 normals per frame (about 3.5 ms, more than everything else in the twin) is paid
+  once. ``noise_bank=0`` draws fresh normals for every frame.
+
+Speed (issue 5; measured in ``benchmarks/twin.py``, ``docs/benchmarks_twin.md``): the static scene is
+rendered through the lens once, and each frame redraws, remaps and blurs only the robots' regions
+(:meth:`OverheadRenderer.render`; ``reference=True`` is the whole-frame renderer, equal to 3e-7,
+tested). :func:`make_rendered_camera` detects with a :class:`~snpd.vision.track.TagTracker` and
+pipelines the sensor model, detection and localization on a worker thread.
 """
 
 from __future__ import annotations
@@ -320,13 +331,13 @@ class OverheadRenderer:
                 cv2.fillConvexPoly(canvas, pts[4 * k:4 * k + 4], shade, lineType=cv2.LINE_8, shift=4)
         Hs = P @ G
         ch, cw = canvas.shape
+        us, vs, zs = px[0, 16:].tolist(), px[1, 16:].tolist(), Q[2, 16:].tolist()  # the two patches' corners
         for j in range(2):
-            sl = slice(16 + 4 * j, 20 + 4 * j)
-            if not np.all(Q[2, sl] > 0):
+            if min(zs[4 * j:4 * j + 4]) <= 0:
                 continue
-            pu, pv = px[0, sl], px[1, sl]
-            a0, b0 = max(int(math.floor(pu.min())) - ox - 1, 0), max(int(math.floor(pv.min())) - oy - 1, 0)
-            a1, b1 = min(int(math.ceil(pu.max())) - ox + 2, cw), min(int(math.ceil(pv.max())) - oy + 2, ch)
+            pu, pv = us[4 * j:4 * j + 4], vs[4 * j:4 * j + 4]
+            a0, b0 = max(int(math.floor(min(pu))) - ox - 1, 0), max(int(math.floor(min(pv))) - oy - 1, 0)
+            a1, b1 = min(int(math.ceil(max(pu))) - ox + 2, cw), min(int(math.ceil(max(pv))) - oy + 2, ch)
             if a1 <= a0 or b1 <= b0:
                 continue
             Hm = Hs[:, 3 * j:3 * j + 3].copy()
@@ -425,12 +436,12 @@ class OverheadRenderer:
                 P = self._projection(p)
                 Q = P @ X
                 proj.append((p, P, Q, Q[:2] / Q[2]))
-            Qz = np.concatenate([q[2][2] for q in proj]) if len(proj) > 1 else proj[0][2][2]
-            if Qz.min() <= 1e-6:
+            zmin = min(float(q[2][2].min()) for q in proj)
+            if zmin <= 1e-6:
                 x0, y0, x1, y1 = 0, 0, cw, ch  # a point behind the camera: the whole canvas
             else:
-                pxs = np.concatenate([q[3] for q in proj], axis=1) if len(proj) > 1 else proj[0][3]
-                lo, hi = pxs.min(axis=1), pxs.max(axis=1)
+                lo = np.min([q[3].min(axis=1) for q in proj], axis=0).tolist() if len(proj) > 1 else proj[0][3].min(axis=1).tolist()
+                hi = np.max([q[3].max(axis=1) for q in proj], axis=0).tolist() if len(proj) > 1 else proj[0][3].max(axis=1).tolist()
                 x0, y0 = max(int(math.floor(lo[0])) - 3, 0), max(int(math.floor(lo[1])) - 3, 0)
                 x1, y1 = min(int(math.ceil(hi[0])) + 4, cw), min(int(math.ceil(hi[1])) + 4, ch)
                 if x1 <= x0 or y1 <= y0:
