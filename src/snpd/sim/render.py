@@ -41,6 +41,7 @@ pipelines the sensor model, detection and localization on a worker thread.
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -575,6 +576,7 @@ class RenderedCamera:
         self.rng, self.rate, self.latency_frames, self.drop_probability = rng, float(rate), latency_frames, float(drop_probability)
         self.pipeline = pipeline
         self._executor: ThreadPoolExecutor | None = None
+        self._executor_pid = 0
         self.camera_info = renderer.camera.camera_info()
         self._queue: deque[Any] = deque()
         self.reset()
@@ -641,8 +643,9 @@ class RenderedCamera:
             clean = self.renderer.render_clean(true_poses, vel, copy=piped)
             draws = self.renderer.sensor_draws(self.rng)  # on this thread: the same random stream as sequentially
             if piped:
-                if self._executor is None:
+                if self._executor is None or self._executor_pid != os.getpid():  # none yet, or a forked copy
                     self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snpd-camera")
+                    self._executor_pid = os.getpid()
                 self._queue.append(self._executor.submit(self._measure, clean, draws, t))
             else:
                 self._queue.append(self._measure(clean, draws, t))
