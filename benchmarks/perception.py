@@ -201,7 +201,7 @@ def markdown(results: list[dict], info: dict[str, str], args) -> str:
             for r in rows) + " (x, y, yaw).", ""]
     lines += [
         "How tracking works (`snpd.vision.track.TagTracker`): each tag's corners and corner velocity from the last frame "
-        "predict a crop (the tag's box plus 0.6 of its size, at least 16 px, plus one frame of motion); crops start at "
+        "predict a crop (the tag's box plus 0.3 of its size, at least 16 px and two threshold tiles, plus one frame of motion); crops start at "
         "multiples of the detector's threshold tile (4 × quad_decimate px, 6 for 1.5), so the AprilTag library sees the "
         "same decimated pixels and tiles as in the full frame and returns the same corners. A full-frame search runs "
         "at start, and in the same frame whenever a crop misses its tag, so "

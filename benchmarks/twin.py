@@ -119,7 +119,7 @@ def profile(duration: float, seed: int) -> dict:
     loop = time.perf_counter() - t0
     stages = {k: v / n * 1e3 for k, v in acc.items()}
     stages["loop without camera (controller, robots, records)"] = loop / n * 1e3
-    stages["rest of RenderedCamera.frame (queue, pose prep, rng)"] = wall / n * 1e3 - sum(stages.values())
+    stages["rest (frame bookkeeping, velocities, random draws, timing wrappers)"] = wall / n * 1e3 - sum(stages.values())
     return {"total_ms": wall / n * 1e3, "stages": stages, "duration": duration}
 
 
@@ -153,12 +153,16 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
             lines.append(f"| {names[key]} | {x['wall']:.2f} | {x['ms_per_frame']:.2f} | {x['speed']:.1f}× | {x['valid']:.3f} | {x['final_error_mm']:.2f} |")
     before = results["before"][0]["speed"] if results.get("before") else float("nan")
     verdict = "met" if med >= 10 else ("met in the best run, not in the median" if best >= 10 else "**missed**")
+    worst = float(np.min(speeds))
     lines += [
         "",
-        f"Default: median {med:.1f}× real time (best {best:.1f}×) over {len(d)} runs — target ≥ 10×: {verdict}. "
+        f"Default: median {med:.1f}× real time (best {best:.1f}×, worst {worst:.1f}×) over {len(d)} runs — target ≥ 10× "
+        f"(median): {verdict}. "
         f"Speed-up over `before` in the same run: {med / before:.1f}×. Building the camera (static scene, noise bank, "
         f"calibration from 30 frames) takes {d[0]['setup']:.2f} s once. The tracker ran {d[0]['tracker'].get('full_searches', 0)} "
-        f"full-frame searches in {d[0]['tracker'].get('frames', 0)} frames.",
+        f"full-frame searches in {d[0]['tracker'].get('frames', 0)} frames (the follower is out of view for about 4 s: "
+        "while it is missing the full frame is searched every second frame). `before` uses today's localizer "
+        "(0.1 ms per tag; it was 0.5), so it is faster than the 1.7× the issue measured with the original code.",
         "",
         f"### Where the time goes (sequential configuration, one profiled run of {prof['duration']:g} s: {prof['total_ms']:.2f} ms per frame)",
         "",
@@ -180,8 +184,12 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         "AprilTag library and OpenCV release the GIL) while the loop renders the next frame; its measurements are the "
         "sequential camera's, frame by frame (tested). It helps only when the second core is free.",
         "",
-        "The sensor model, the loop outside the camera (not part of the vision code) and the AprilTag library's per-crop "
-        "work are the floor of the remaining time; the machine is shared, so single runs vary by tens of per cent.",
+        "The remaining time is spread: the robots' regions (two draws, a remap and a blur per robot, mostly Python "
+        "overhead of small calls), the sensor model (four OpenCV passes over the full 640×480 float image, memory-bound), "
+        "the AprilTag library's work per crop (about 0.1 ms), localization (PnP for the tilt check and the floor-plane "
+        "fit, about 0.1 ms per tag), and the loop outside the camera (controller, robots, records: not vision code). "
+        "The machine is shared: with other jobs on both cores every stage slows down together (runs of the same "
+        "configuration vary from about 6× to 12×), and the pipeline gains nothing when the second core is busy.",
         "",
     ]
     return "\n".join(lines)

@@ -134,18 +134,24 @@ class TagTracker:
             return None
         return x0, y0, x1, y1
 
-    def _detect_roi(self, img: np.ndarray, tag_id: int, box: tuple[int, int, int, int], pred: np.ndarray) -> Detection | None:
-        x0, y0, x1, y1 = box
-        crop = np.ascontiguousarray(img[y0:y1, x0:x1])
-        hits = [d for d in self.detector.detect_u8(crop) if d.tag_id == tag_id]
-        if not hits:
-            return None
-        best = hits[0]
-        if len(hits) > 1:  # the one nearest the prediction
-            target = pred.mean(axis=0) - (x0, y0)
-            best = min(hits, key=lambda d: float(np.abs(d.center - target).max()))
-        off = np.array([x0, y0], dtype=float)
-        return Detection(best.tag_id, best.hamming, best.decision_margin, best.corners + off, best.center + off)
+    def _detect_rois(self, img: np.ndarray, reqs: list) -> list[Detection | None]:
+        """Detect each request's tag in its own crop (only the crop's own tag id counts; the one
+        nearest the prediction if repeated). One crop per call: laying the crops side by side in one
+        mosaic for a single call was measured slower (the seams make work for the quad finder)."""
+        out: list[Detection | None] = []
+        for tid, (x0, y0, x1, y1), pred, _ in reqs:
+            crop = np.ascontiguousarray(img[y0:y1, x0:x1])
+            hits = [d for d in self.detector.detect_u8(crop) if d.tag_id == tid]
+            if not hits:
+                out.append(None)
+                continue
+            best = hits[0]
+            if len(hits) > 1:
+                target = pred.mean(axis=0) - (x0, y0)
+                best = min(hits, key=lambda d: float(np.abs(d.center - target).max()))
+            off = np.array([x0, y0], dtype=float)
+            out.append(Detection(best.tag_id, best.hamming, best.decision_margin, best.corners + off, best.center + off))
+        return out
 
     # ---- per frame ----------------------------------------------------------------------------------
     def detect(self, image: Any) -> list[Detection]:
@@ -160,36 +166,37 @@ class TagTracker:
                 or (bool(missing) and self._k - self._last_full >= self.lost_search_every))
         out: list[Detection] = []
         if not full:
+            # every tracked tag's predicted crop, and for tags missing since earlier frames (between full
+            # searches) a crop around where they were last seen, growing with the time since
+            reqs: list[tuple[int, tuple[int, int, int, int], np.ndarray, bool]] = []
             for tid in sorted(expected):
                 tr = self._tracks.get(tid)
-                if tr is None:
-                    continue
-                pred = tr.corners + tr.velocity * (self._k - tr.frame)
-                slack = tr.speed  # one frame of motion more: prediction error
-                box = self.roi(pred, W, H, slack)
-                det = None if box is None else self._detect_roi(img, tid, box, pred)
-                if box is not None:
-                    self.last_rois.append(box)
-                if det is None:  # lost just now: search the whole frame at once
-                    self.stats["roi_missed"] += 1
-                    full = True
-                    break
-                self.stats["roi_found"] += 1
-                out.append(det)
-        if not full:
-            # tags missing since earlier frames: between full searches, look where they were last seen
-            for tid in missing:
-                tr = self._lost.get(tid)
-                if tr is None:
-                    continue
-                gap = self._k - tr.frame
-                box = self.roi(tr.corners, W, H, min(_LOST_SLACK_MAX, (tr.speed + 1.0) * gap))
-                det = None if box is None else self._detect_roi(img, tid, box, tr.corners)
-                if box is not None:
-                    self.last_rois.append(box)
-                if det is not None:
-                    self.stats["roi_found"] += 1
-                    out.append(det)
+                if tr is not None:
+                    pred = tr.corners + tr.velocity * (self._k - tr.frame)
+                    box = self.roi(pred, W, H, tr.speed)  # slack: one frame of motion more
+                    if box is None:  # predicted out of the image: lost just now
+                        full = True
+                        self.stats["roi_missed"] += 1
+                        break
+                    reqs.append((tid, box, pred, True))
+                else:
+                    tr = self._lost.get(tid)
+                    if tr is None:
+                        continue
+                    gap = self._k - tr.frame
+                    box = self.roi(tr.corners, W, H, min(_LOST_SLACK_MAX, (tr.speed + 1.0) * gap))
+                    if box is not None:
+                        reqs.append((tid, box, tr.corners, False))
+            if not full and reqs:
+                found = self._detect_rois(img, reqs)
+                self.last_rois = [r[1] for r in reqs]
+                for (tid, _, _, tracked), det in zip(reqs, found):
+                    if det is not None:
+                        self.stats["roi_found"] += 1
+                        out.append(det)
+                    elif tracked:  # lost just now: search the whole frame at once
+                        self.stats["roi_missed"] += 1
+                        full = True
         if full:
             self.stats["full_searches"] += 1
             self._last_full = self._k
