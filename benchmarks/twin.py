@@ -61,8 +61,8 @@ def build(duration: float, seed: int, config: str):
         cam.detector = cam.detector.detector
     elif config == "fresh":
         r._bank = None
-    elif config == "sequential":
-        cam.pipeline = False
+    elif config == "pipelined":
+        cam.pipeline = True
     elif config != "default":
         raise ValueError(config)
     cam.reset()
@@ -89,7 +89,7 @@ def profile(duration: float, seed: int) -> dict:
     from snpd.formation import FormationController
     from snpd.sim.loop import run_formation
 
-    s, path, f0, cam, _ = build(duration, seed, "sequential")
+    s, path, f0, cam, _ = build(duration, seed, "default")
     r, det, loc = cam.renderer, cam.detector, cam.localizer
     acc = {"render: robots' regions": 0.0, "render: sensor (exposure, noise, 8 bit)": 0.0, "detection (tracking)": 0.0, "localization": 0.0}
 
@@ -145,10 +145,10 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
     ]
     names = {"before": "before: whole-frame renderer, fresh noise, full-frame detection",
              "regions": "region renderer, noise bank, full-frame detection",
-             "fresh": "region renderer, fresh noise, tracking, pipelined",
-             "sequential": "region renderer, noise bank, tracking, one thread",
-             "default": "**default**: region renderer, noise bank, tracking, pipelined"}
-    for key in ("before", "regions", "fresh", "sequential", "default"):
+             "fresh": "region renderer, fresh noise, tracking",
+             "pipelined": "region renderer, noise bank, tracking, pipelined on a worker thread",
+             "default": "**default**: region renderer, noise bank, tracking"}
+    for key in ("before", "regions", "fresh", "pipelined", "default"):
         for x in results.get(key, []):
             lines.append(f"| {names[key]} | {x['wall']:.2f} | {x['ms_per_frame']:.2f} | {x['speed']:.1f}× | {x['valid']:.3f} | {x['final_error_mm']:.2f} |")
     before = results["before"][0]["speed"] if results.get("before") else float("nan")
@@ -164,7 +164,7 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         "while it is missing the full frame is searched every second frame). `before` uses today's localizer "
         "(0.1 ms per tag; it was 0.5), so it is faster than the 1.7× the issue measured with the original code.",
         "",
-        f"### Where the time goes (sequential configuration, one profiled run of {prof['duration']:g} s: {prof['total_ms']:.2f} ms per frame)",
+        f"### Where the time goes (default, one profiled run of {prof['duration']:g} s: {prof['total_ms']:.2f} ms per frame)",
         "",
         "| stage | ms / frame | share |",
         "|---|---|---|",
@@ -180,16 +180,17 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         "pre-drawn bank (`RenderOptions.noise_bank`, default 4 frames' worth, a random contiguous window per frame: every "
         "pixel's noise is N(0, 1) and independent of its neighbours; `noise_bank=0` draws fresh normals, the `fresh` row). "
         "Tags are detected in regions of interest predicted from the previous frame (`TagTracker`), localized as before. "
-        "The camera pipeline runs the sensor model, detection and localization of each frame on a worker thread (the "
-        "AprilTag library and OpenCV release the GIL) while the loop renders the next frame; its measurements are the "
-        "sequential camera's, frame by frame (tested). It helps only when the second core is free.",
+        "The optional camera pipeline (`pipeline=True`) runs the sensor model, detection and localization of each frame "
+        "on a worker thread (the AprilTag library and OpenCV release the GIL) while the loop renders the next frame; its "
+        "measurements are the sequential camera's, frame by frame (tested), but on this shared machine it was not faster "
+        "(GIL hand-offs, and the second core is often busy), so it is off by default.",
         "",
         "The remaining time is spread: the robots' regions (two draws, a remap and a blur per robot, mostly Python "
         "overhead of small calls), the sensor model (four OpenCV passes over the full 640×480 float image, memory-bound), "
         "the AprilTag library's work per crop (about 0.1 ms), localization (PnP for the tilt check and the floor-plane "
         "fit, about 0.1 ms per tag), and the loop outside the camera (controller, robots, records: not vision code). "
         "The machine is shared: with other jobs on both cores every stage slows down together (runs of the same "
-        "configuration vary from about 6× to 12×), and the pipeline gains nothing when the second core is busy.",
+        "configuration vary from about 6× to 14×).",
         "",
     ]
     return "\n".join(lines)
@@ -204,7 +205,7 @@ def main() -> None:
     args = ap.parse_args()
     info = machine_info()
     results: dict[str, list[dict]] = {}
-    plan = ["default", "before", "sequential", "default", "regions", "fresh"] + ["default"] * max(0, args.repeats - 2)
+    plan = ["default", "before", "pipelined", "default", "regions", "fresh"] + ["default"] * max(0, args.repeats - 2)
     for config in plan:
         x = run(args.duration, args.seed, config)
         results.setdefault(config, []).append(x)

@@ -34,8 +34,8 @@ Defaults and their sources:
 Speed (issue 5; measured in ``benchmarks/twin.py``, ``docs/benchmarks_twin.md``): the static scene is
 rendered through the lens once, and each frame redraws, remaps and blurs only the robots' regions
 (:meth:`OverheadRenderer.render`; ``reference=True`` is the whole-frame renderer, equal to 3e-7,
-tested). :func:`make_rendered_camera` detects with a :class:`~snpd.vision.track.TagTracker` and
-pipelines the sensor model, detection and localization on a worker thread.
+tested). :func:`make_rendered_camera` detects with a :class:`~snpd.vision.track.TagTracker`; it can
+pipeline the sensor model, detection and localization on a worker thread (``pipeline=True``).
 """
 
 from __future__ import annotations
@@ -660,7 +660,7 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
                          world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
                          detector: dict[str, Any] | None = None, checks: Checks | None = None,
                          center: Sequence[float] | None = None, camera_height: float | None = None,
-                         tracking: bool = True, pipeline: bool = True) -> RenderedCamera:
+                         tracking: bool = True, pipeline: bool = False) -> RenderedCamera:
     """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
 
     ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
@@ -671,9 +671,10 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     ``detector`` holds :class:`TagDetector` keyword arguments. ``tracking`` (default True) detects the
     robots' tags in regions of interest predicted from the previous frame
     (:class:`~snpd.vision.track.TagTracker`: the same detections as a full-frame search, several
-    times faster); False searches every full frame. ``pipeline`` (default True) detects and
-    localizes each frame on a worker thread while the loop goes on (identical results, see
-    :class:`RenderedCamera`). Unknown keywords raise ``TypeError``.
+    times faster); False searches every full frame. ``pipeline=True`` runs the sensor model,
+    detection and localization of each frame on a worker thread while the loop goes on (identical
+    results, see :class:`RenderedCamera`); off by default: on the shared 2-core machine it was not
+    faster (docs/benchmarks_twin.md). Unknown keywords raise ``TypeError``.
     """
     if not isinstance(tracking, bool):
         raise ParameterError("render.tracking", tracking, "must be true or false")
