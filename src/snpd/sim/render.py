@@ -25,12 +25,25 @@ Defaults and their sources:
   ``exposure_time`` 10 ms, ``vignetting`` 0.15: chosen, the order of magnitude of an indoor USB
   camera (a slightly soft lens, a few DN of noise, auto-exposure wobbling by a few per cent,
   10 ms shutter, darker corners).
+* ``noise_bank`` 4: chosen; the read + shot noise's standard normals are drawn once (4 frames'
+  worth, plus one) and each frame takes a contiguous window at a random offset: every pixel's noise
+  is N(0, 1) and independent of its neighbours, successive frames are uncorrelated, and the cost of
+  drawing 307,200 normals per frame (about 3.5 ms, more than everything else in the twin) is paid
+  once. ``noise_bank=0`` draws fresh normals for every frame.
+
+Speed (issue 5; measured in ``benchmarks/twin.py``, ``docs/benchmarks_twin.md``): the static scene is
+rendered through the lens once, and each frame redraws, remaps and blurs only the robots' regions
+(:meth:`OverheadRenderer.render`; ``reference=True`` is the whole-frame renderer, equal to 3e-7,
+tested). :func:`make_rendered_camera` detects with a :class:`~snpd.vision.track.TagTracker`; it can
+pipeline the sensor model, detection and localization on a worker thread (``pipeline=True``).
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
@@ -43,6 +56,7 @@ from snpd.vision import (
     look_at, planar_to_matrix, rot_x, tag_image, wrap_angle,
 )
 from snpd.vision.localize import FACE_UP, robot_to_tag_matrix
+from snpd.vision.track import TagTracker
 
 __all__ = [
     "RenderOptions", "OverheadRenderer", "RenderedCamera", "make_rendered_camera", "render_frame",
@@ -80,6 +94,7 @@ class RenderOptions:
     exposure_time: float = 0.010
     vignetting: float = 0.15
     texels_per_cell: int = 8
+    noise_bank: int = 4
 
     def __post_init__(self) -> None:
         for k in ("camera_height", "blur_sigma", "read_noise", "shot_noise", "exposure_jitter", "exposure_time", "vignetting"):
@@ -88,6 +103,8 @@ class RenderOptions:
                 raise ParameterError(f"render.{k}", v, "must be a finite number >= 0")
         if self.camera_height <= 0:
             raise ParameterError("render.camera_height", self.camera_height, "must be > 0")
+        if isinstance(self.noise_bank, bool) or not isinstance(self.noise_bank, int) or self.noise_bank < 0:
+            raise ParameterError("render.noise_bank", self.noise_bank, "must be an integer >= 0 (0: fresh noise every frame)")
 
 
 def _patch_homography(Kc: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float],
@@ -130,6 +147,23 @@ class OverheadRenderer:
                          for r in self.robots}
         self._top_tex = self._make_top_texture()
         self.background = self._render_background(rng)
+        L, Wd, _ = o.robot_size
+        h = max(r.mount.height for r in self.robots)
+        self._box_corners = np.array([[sx * 0.5 * L, sy * 0.5 * Wd, z] for z in (0.0, h) for sx, sy in
+                                      ((1, 1), (-1, 1), (-1, -1), (1, -1))])
+        # OpenCV's own kernel size for a float image (GaussianBlur with ksize (0, 0)), made explicit so
+        # the whole-frame and region renderers blur alike
+        self._ksize = (int(round(o.blur_sigma * 8 + 1)) | 1) if o.blur_sigma > 0 else 1
+        self._work = self.background.copy()
+        self._KcCw = self.Kc @ self.camera_from_world[:3]
+        self._cam_pos = self.world_from_camera[:3, 3].copy()
+        self._setup_fast()
+        self._clean = self._optics(self.background.copy())   # the static scene through the lens
+        self._frame, self._pasted = self._clean.copy(), []    # the region renderer's output buffer
+        self._bank = None
+        if o.noise_bank > 0:
+            H, W = self.camera.height, self.camera.width
+            self._bank = rng.standard_normal((o.noise_bank + 1) * H * W, dtype=np.float32)
 
     # ---- static parts ----------------------------------------------------------------------
     def _setup_canvas(self) -> None:
@@ -157,8 +191,11 @@ class OverheadRenderer:
         cv2.rectangle(tex, (0, 0), (tex.shape[1] - 1, tex.shape[0] - 1), 0.28, 6)
         return tex
 
-    def _warp(self, canvas: np.ndarray, tex: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float]) -> None:
-        Hm = _patch_homography(self.Kc, camera_from_patch, size_m, (tex.shape[1], tex.shape[0]))
+    def _warp(self, canvas: np.ndarray, tex: np.ndarray, camera_from_patch: np.ndarray, size_m: tuple[float, float],
+              Kc: np.ndarray | None = None) -> None:
+        """Warp a planar texture into ``canvas``; ``Kc`` (default: the full canvas's) may be shifted
+        so that ``canvas`` is a sub-rectangle of the canvas."""
+        Hm = _patch_homography(self.Kc if Kc is None else Kc, camera_from_patch, size_m, (tex.shape[1], tex.shape[0]))
         h, w = tex.shape
         corners = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, h - 0.5, 1], [-0.5, h - 0.5, 1]]) @ Hm.T
         if np.any(corners[:, 2] <= 0):
@@ -203,7 +240,8 @@ class OverheadRenderer:
         return canvas
 
     # ---- per frame -----------------------------------------------------------------------------
-    def _draw_robot(self, canvas: np.ndarray, robot: RobotTag, pose: np.ndarray) -> None:
+    def _draw_robot(self, canvas: np.ndarray, robot: RobotTag, pose: np.ndarray, Kc: np.ndarray | None = None) -> None:
+        Kc = self.Kc if Kc is None else Kc
         L, Wd, Hb = self.options.robot_size
         h = robot.mount.height
         T = planar_to_matrix(pose)
@@ -220,61 +258,284 @@ class OverheadRenderer:
             if normal @ (cam_pos - wq.mean(axis=0)) <= 0:
                 continue
             cq = wq @ cw[:3, :3].T + cw[:3, 3]
-            px = cq @ self.Kc.T
+            px = cq @ Kc.T
             px = px[:, :2] / px[:, 2:]
             shade = 0.10 + 0.06 * (k % 2)
             cv2.fillConvexPoly(canvas, np.round(px * 16).astype(np.int32), shade, lineType=cv2.LINE_8, shift=4)
         top = T.copy()
         top[:3, :3] = T[:3, :3] @ FACE_UP
         top[:3, 3] = T[:3, :3] @ np.array([0.0, 0.0, h]) + T[:3, 3]
-        self._warp(canvas, self._top_tex, cw @ top, (L, Wd))
+        self._warp(canvas, self._top_tex, cw @ top, (L, Wd), Kc)
         tagT = T @ robot_to_tag_matrix(robot.mount)
-        self._warp(canvas, self._tag_tex[robot.tag_id], cw @ tagT, (robot.tag_size * 1.25, robot.tag_size * 1.25))
+        self._warp(canvas, self._tag_tex[robot.tag_id], cw @ tagT, (robot.tag_size * 1.25, robot.tag_size * 1.25), Kc)
 
-    def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None) -> np.ndarray:
-        """A greyscale uint8 frame for robot poses ``(n, 3)`` (None: no robots); ``velocities`` ``(n, 3)`` (world-frame
-        d/dt of the poses) adds motion blur over the exposure; ``rng`` adds noise and exposure
-        jitter (without it the frame is noise-free)."""
+    # ---- per frame, fast path ------------------------------------------------------------------
+    def _setup_fast(self) -> None:
+        """Per-robot constants of :meth:`_draw_fast` (the same geometry as :meth:`_draw_robot`)."""
         o = self.options
+        L, Wd, _ = o.robot_size
+        xs, ys = 0.5 * L, 0.5 * Wd
+        base = np.array([[xs, ys], [-xs, ys], [-xs, -ys], [xs, -ys]])
+        self._fast = []
+        for rob in self.robots:
+            h = rob.mount.height
+            quads, faces = [], []
+            for k in range(4):
+                a, b = base[k], base[(k + 1) % 4]
+                quads += [[a[0], a[1], 0, 1], [b[0], b[1], 0, 1], [b[0], b[1], h, 1], [a[0], a[1], h, 1]]
+                n = 0.5 * (a + b)                      # outward normal (robot frame, horizontal) ...
+                faces.append((float(n[0]), float(n[1]), float(n @ n), 0.10 + 0.06 * (k % 2)))  # ... and n . centre
+            top = np.eye(4)
+            top[:3, :3] = FACE_UP
+            top[:3, 3] = (0.0, 0.0, h)
+            Gs, texs, corners = [], [], []
+            for T, tex, size in ((top, self._top_tex, (L, Wd)),
+                                 (robot_to_tag_matrix(rob.mount), self._tag_tex[rob.tag_id], (rob.tag_size * 1.25,) * 2)):
+                W, H = size
+                w, hh = tex.shape[1], tex.shape[0]
+                A = np.array([[W / w, 0.0, 0.5 * W / w - 0.5 * W], [0.0, H / hh, 0.5 * H / hh - 0.5 * H], [0.0, 0.0, 1.0]])
+                tc = np.array([[-0.5, -0.5, 1], [w - 0.5, -0.5, 1], [w - 0.5, hh - 0.5, 1], [-0.5, hh - 0.5, 1]], dtype=float).T
+                G = T[:, [0, 1, 3]] @ A               # texture pixel -> robot frame (homogeneous)
+                Gs.append(G)
+                texs.append(tex)
+                corners.append(G @ tc)                # the texture's corners in the robot frame
+            X = np.concatenate([np.array(quads, dtype=float).T, *corners], axis=1)   # (4, 24)
+            self._fast.append((X, np.concatenate(Gs, axis=1), tuple(texs), tuple(faces)))
+        # canvas pixel -> output pixel, for the output rectangle a canvas rectangle maps to
+        cw, ch = self.canvas_size
+        gu, gv = np.meshgrid(np.arange(cw, dtype=float), np.arange(ch, dtype=float))
+        xn = np.stack([(gu - self.Kc[0, 2]) / self.Kc[0, 0], (gv - self.Kc[1, 2]) / self.Kc[1, 1]], axis=-1)
+        px = self.camera.normalized_to_pixels(xn)
+        self._inv_map = np.ascontiguousarray(np.moveaxis(px, -1, 0))   # (2, ch, cw)
+
+    def _projection(self, pose: np.ndarray) -> np.ndarray:
+        """``Kc cT_w wT_robot`` (3x4) of a planar robot pose."""
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        T = np.array([[c, -s, 0.0, pose[0]], [s, c, 0.0, pose[1]], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        return self._KcCw @ T
+
+    def _draw_fast(self, canvas: np.ndarray, i: int, pose: np.ndarray, P: np.ndarray, Q: np.ndarray, px: np.ndarray,
+                   ox: int = 0, oy: int = 0) -> None:
+        """:meth:`_draw_robot` of robot ``i`` at ``pose`` into ``canvas`` whose pixel (0, 0) is canvas
+        pixel ``(ox, oy)``; ``P`` is :meth:`_projection`, ``Q = P X`` and ``px`` its pixels (2, 24)."""
+        X, G, texs, faces = self._fast[i]
+        # visible side faces: normal . (camera - face centre) > 0, in the robot frame
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = self._cam_pos[0] - pose[0], self._cam_pos[1] - pose[1]
+        cx, cy = c * dx + s * dy, -s * dx + c * dy
+        pts = None
+        for k, (nx, ny, nc, shade) in enumerate(faces):
+            if nx * cx + ny * cy - nc > 0:
+                if pts is None:
+                    q = px[:, :16].T - (ox, oy)
+                    pts = np.round(q * 16).astype(np.int32)
+                cv2.fillConvexPoly(canvas, pts[4 * k:4 * k + 4], shade, lineType=cv2.LINE_8, shift=4)
+        Hs = P @ G
+        ch, cw = canvas.shape
+        us, vs, zs = px[0, 16:].tolist(), px[1, 16:].tolist(), Q[2, 16:].tolist()  # the two patches' corners
+        for j in range(2):
+            if min(zs[4 * j:4 * j + 4]) <= 0:
+                continue
+            pu, pv = us[4 * j:4 * j + 4], vs[4 * j:4 * j + 4]
+            a0, b0 = max(int(math.floor(min(pu))) - ox - 1, 0), max(int(math.floor(min(pv))) - oy - 1, 0)
+            a1, b1 = min(int(math.ceil(max(pu))) - ox + 2, cw), min(int(math.ceil(max(pv))) - oy + 2, ch)
+            if a1 <= a0 or b1 <= b0:
+                continue
+            Hm = Hs[:, 3 * j:3 * j + 3].copy()
+            Hm[0] -= (a0 + ox) * Hm[2]
+            Hm[1] -= (b0 + oy) * Hm[2]
+            roi = np.ascontiguousarray(canvas[b0:b1, a0:a1])
+            roi = cv2.warpPerspective(texs[j], Hm, (a1 - a0, b1 - b0), dst=roi, flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_TRANSPARENT)
+            canvas[b0:b1, a0:a1] = roi
+
+    def _sub_poses(self, i: int, pose: np.ndarray, vel: np.ndarray | None) -> list[np.ndarray]:
+        """Poses over the exposure: one, or up to 8 sub-exposures when the robot moves (motion blur)."""
+        o = self.options
+        if vel is None or o.exposure_time <= 0:
+            return [pose]
+        # image-plane blur length in pixels (approximate: at the tag's depth)
+        depth = self.world_from_camera[2, 3] - self.robots[i].mount.height
+        blur_px = (math.hypot(vel[0], vel[1]) + abs(vel[2]) * 0.2) * o.exposure_time * self.camera.fx / depth
+        n_sub = int(min(8, max(1, math.ceil(blur_px * 2))))
+        if n_sub == 1:
+            return [pose]
+        return [pose + vel * s * o.exposure_time for s in np.linspace(-0.5, 0.5, n_sub)]
+
+    def _prepare(self, poses: Any, velocities: Any) -> tuple[np.ndarray, list[list[np.ndarray]], np.ndarray]:
         if poses is None:  # the empty scene (calibration)
             poses = np.zeros((0, 3))
         else:
             poses = np.asarray(poses, dtype=float).reshape(len(self.robots), 3)
         if not np.all(np.isfinite(poses)):
             raise ParameterError("poses", poses, "must be finite")
-        canvas = self.background.copy()
+        vels = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1, 3)
         cam_pos = self.world_from_camera[:3, 3]
         order = np.argsort(-np.hypot(poses[:, 0] - cam_pos[0], poses[:, 1] - cam_pos[1]))
+        subs = [self._sub_poses(i, poses[i], None if vels is None else vels[i]) for i in range(len(poses))]
+        return poses, subs, order
+
+    def _optics(self, canvas: np.ndarray) -> np.ndarray:
+        """Lens distortion (remap), optical blur and vignetting of a whole canvas: float32 (H, W)."""
+        img = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
+        if self.options.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (self._ksize, self._ksize), self.options.blur_sigma)
+        img *= self.vignette
+        return img
+
+    def _render_reference(self, subs: list[list[np.ndarray]], order: np.ndarray) -> np.ndarray:
+        """The whole-frame reference renderer: every robot drawn onto a copy of the full canvas, the
+        full canvas remapped and blurred."""
+        n = len(self.robots)
+        canvas = self.background.copy()
         for i in order:
-            pose = poses[i]
-            vel = None if velocities is None else np.asarray(velocities, dtype=float).reshape(-1, 3)[i]
-            n_sub = 1
-            if vel is not None and o.exposure_time > 0:
-                # image-plane blur length in pixels (approximate: at the tag's depth)
-                depth = cam_pos[2] - self.robots[i].mount.height
-                blur_px = (math.hypot(vel[0], vel[1]) + abs(vel[2]) * 0.2) * o.exposure_time * self.camera.fx / depth
-                n_sub = int(min(8, max(1, math.ceil(blur_px * 2))))
-            if n_sub == 1:
-                self._draw_robot(canvas, self.robots[i], pose)
+            if len(subs[i]) == 1:
+                self._draw_robot(canvas, self.robots[i], subs[i][0])
                 continue
             acc = np.zeros_like(canvas)
-            for s in np.linspace(-0.5, 0.5, n_sub):
+            for p in subs[i]:
                 layer = canvas.copy()
-                self._draw_robot(layer, self.robots[i], pose + vel * s * o.exposure_time)
+                self._draw_robot(layer, self.robots[i], p)
                 acc += layer
-            canvas = acc / n_sub
-        img = cv2.remap(canvas, self.map_x, self.map_y, cv2.INTER_LINEAR)
-        if o.blur_sigma > 0:
-            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma)
-        img *= self.vignette
-        gain = 1.0
-        if rng is not None:
-            gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
-        dn = img * (255.0 * gain)
-        if rng is not None and (o.read_noise > 0 or o.shot_noise > 0):
-            sigma = np.sqrt(o.read_noise**2 + o.shot_noise * np.maximum(dn, 0.0))
-            dn += sigma * rng.standard_normal(dn.shape, dtype=np.float32)
-        return np.clip(dn + 0.5, 0, 255).astype(np.uint8)
+            canvas = acc / len(subs[i])
+        return self._optics(canvas)
+
+    def _output_rect(self, rect: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+        """Output-image rectangle of the pixels whose value depends on canvas pixels in ``rect``
+        (bilinear remap: canvas x in (x0 - 1, x1)): the bounding box of the distorted image of that
+        region's boundary, plus 2 px, clipped to the image."""
+        x0, y0, x1, y1 = rect
+        cw, ch = self.canvas_size
+        xa, ya, xb, yb = max(x0 - 1, 0), max(y0 - 1, 0), min(x1, cw - 1), min(y1, ch - 1)
+        m = self._inv_map
+        seg = np.concatenate([m[:, ya, xa:xb + 1], m[:, yb, xa:xb + 1], m[:, ya:yb + 1, xa], m[:, ya:yb + 1, xb]], axis=1)
+        lo, hi = seg.min(axis=1), seg.max(axis=1)
+        W, H = self.camera.width, self.camera.height
+        u0, v0 = max(int(math.floor(lo[0])) - 2, 0), max(int(math.floor(lo[1])) - 2, 0)
+        u1, v1 = min(int(math.ceil(hi[0])) + 3, W), min(int(math.ceil(hi[1])) + 3, H)
+        if u1 <= u0 or v1 <= v0:
+            return None
+        return u0, v0, u1, v1
+
+    def _render_regions(self, subs: list[list[np.ndarray]], order: np.ndarray) -> np.ndarray:
+        """The fast renderer, equal to :meth:`_render_reference` up to float round-off (tested): each
+        robot is drawn only inside its canvas rectangle (the bounding box of its box and tag over the
+        exposure), and only the output pixels that depend on those rectangles are remapped, blurred
+        and vignetted; every other pixel is the pre-rendered static scene through the same lens.
+        Returns the renderer's own buffer, valid until the next call."""
+        out = self._frame  # the static scene except where the previous frame pasted its regions
+        for u0, v0, u1, v1 in self._pasted:
+            out[v0:v1, u0:u1] = self._clean[v0:v1, u0:u1]
+        self._pasted = []
+        work = self._work
+        cw, ch = self.canvas_size
+        rects = []
+        for i in order:
+            X = self._fast[i][0]
+            proj = []
+            for p in subs[i]:
+                P = self._projection(p)
+                Q = P @ X
+                proj.append((p, P, Q, Q[:2] / Q[2]))
+            zmin = min(float(q[2][2].min()) for q in proj)
+            if zmin <= 1e-6:
+                x0, y0, x1, y1 = 0, 0, cw, ch  # a point behind the camera: the whole canvas
+            else:
+                lo = np.min([q[3].min(axis=1) for q in proj], axis=0).tolist() if len(proj) > 1 else proj[0][3].min(axis=1).tolist()
+                hi = np.max([q[3].max(axis=1) for q in proj], axis=0).tolist() if len(proj) > 1 else proj[0][3].max(axis=1).tolist()
+                x0, y0 = max(int(math.floor(lo[0])) - 3, 0), max(int(math.floor(lo[1])) - 3, 0)
+                x1, y1 = min(int(math.ceil(hi[0])) + 4, cw), min(int(math.ceil(hi[1])) + 4, ch)
+                if x1 <= x0 or y1 <= y0:
+                    continue
+            if len(proj) == 1:
+                self._draw_fast(work, i, *proj[0])
+            else:  # motion blur: the mean of the sub-exposures, over this robot's rectangle
+                view = work[y0:y1, x0:x1]
+                acc = np.zeros_like(view)
+                for p, P, Q, px in proj:
+                    layer = view.copy()
+                    self._draw_fast(layer, i, p, P, Q, px, x0, y0)
+                    acc += layer
+                view[...] = acc / len(proj)
+            rects.append((x0, y0, x1, y1))
+        sigma, R = self.options.blur_sigma, self._ksize // 2
+        W, H = self.camera.width, self.camera.height
+        for rect in rects:
+            keep = self._output_rect(rect)
+            if keep is None:
+                continue
+            u0, v0, u1, v1 = keep
+            e0, f0, e1, f1 = max(u0 - R, 0), max(v0 - R, 0), min(u1 + R, W), min(v1 + R, H)
+            patch = cv2.remap(work, self.map_x[f0:f1, e0:e1], self.map_y[f0:f1, e0:e1], cv2.INTER_LINEAR)
+            if sigma > 0:
+                patch = cv2.GaussianBlur(patch, (self._ksize, self._ksize), sigma)
+            out[v0:v1, u0:u1] = patch[v0 - f0:v1 - f0, u0 - e0:u1 - e0] * self.vignette[v0:v1, u0:u1]
+            self._pasted.append(keep)
+        for x0, y0, x1, y1 in rects:
+            work[y0:y1, x0:x1] = self.background[y0:y1, x0:x1]
+        return out
+
+    def _noise_field(self, rng: np.random.Generator) -> np.ndarray:
+        """Standard normal noise ``(H, W)`` float32: fresh (``noise_bank`` 0), or a contiguous window at
+        a random offset into a pre-drawn bank of ``noise_bank`` frames of i.i.d. normals."""
+        H, W = self.camera.height, self.camera.width
+        if self._bank is None:
+            return rng.standard_normal((H, W), dtype=np.float32)
+        k = int(rng.integers(self._bank.size - H * W + 1))
+        return self._bank[k:k + H * W].reshape(H, W)
+
+    def sensor_draws(self, rng: np.random.Generator | None) -> tuple[float, np.ndarray | None]:
+        """The random parts of one frame's sensor model, drawn from ``rng`` in a fixed order: the
+        exposure gain ``g`` and the standard normal field ``z`` (None: noise-free)."""
+        o = self.options
+        if rng is None:
+            return 1.0, None
+        gain = float(np.exp(o.exposure_jitter * rng.standard_normal()))
+        if o.read_noise == 0 and o.shot_noise == 0:
+            return gain, None
+        return gain, self._noise_field(rng)
+
+    def apply_sensor(self, img: np.ndarray, draws: tuple[float, np.ndarray | None]) -> np.ndarray:
+        """Exposure, read + shot noise and rounding to 8 bits of a float image (read only):
+        ``DN = 255 g I + sqrt(read^2 + shot * 255 g I) z``, ``z ~ N(0, 1)`` per pixel."""
+        o = self.options
+        gain, z = draws
+        scale = 255.0 * gain
+        if z is None:
+            return cv2.convertScaleAbs(img, alpha=scale)  # round, saturate (img >= 0)
+        if o.shot_noise == 0:
+            return cv2.addWeighted(img, scale, z, float(o.read_noise), 0.0, dtype=cv2.CV_8U)
+        # sigma = sqrt(read^2 + shot * DN) = sqrt(b) * sqrt(I + read^2 / b), b = shot * 255 g (I >= 0)
+        b = float(o.shot_noise) * scale
+        sigma = cv2.add(img, float(o.read_noise) ** 2 / b)
+        cv2.sqrt(sigma, dst=sigma)
+        cv2.multiply(sigma, z, dst=sigma, scale=b ** 0.5)
+        return cv2.addWeighted(img, scale, sigma, 1.0, 0.0, dtype=cv2.CV_8U)  # DN + noise, rounded and saturated
+
+    def _sensor(self, img: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        return self.apply_sensor(img, self.sensor_draws(rng))
+
+    def render_clean(self, poses: Any, velocities: Any = None, *, reference: bool = False, copy: bool = True) -> np.ndarray:
+        """The frame before the sensor model: float32 intensities (H, W) through lens, blur and
+        vignetting. With ``copy=False`` the region renderer's own buffer is returned (valid until the
+        next call)."""
+        poses, subs, order = self._prepare(poses, velocities)
+        if reference:
+            return self._render_reference(subs, order)
+        img = self._render_regions(subs, order)
+        return img.copy() if copy else img
+
+    def render(self, poses: Any, velocities: Any = None, rng: np.random.Generator | None = None, *,
+               reference: bool = False) -> np.ndarray:
+        """A greyscale uint8 frame for robot poses ``(n, 3)`` (None: no robots); ``velocities`` ``(n, 3)`` (world-frame
+        d/dt of the poses) adds motion blur over the exposure; ``rng`` adds noise and exposure
+        jitter (without it the frame is noise-free).
+
+        ``reference=True`` draws the whole frame (the original, slower renderer); the default draws
+        only the robots' regions onto the pre-rendered static scene, with the same result up to
+        float round-off (tested).
+        """
+        return self._sensor(self.render_clean(poses, velocities, reference=reference, copy=False), rng)
 
     def project_points(self, world_points: np.ndarray) -> np.ndarray:
         """Distorted pixel coordinates of world points ``(..., 3)`` in the output image."""
@@ -285,33 +546,80 @@ class OverheadRenderer:
 class RenderedCamera:
     """Camera-in-the-loop measurement with the :class:`snpd.sim.camera_model.ModelCamera` interface.
 
+    ``detector`` is a :class:`TagDetector` (full-frame search on every frame) or a
+    :class:`~snpd.vision.track.TagTracker` (regions of interest; the default of
+    :func:`make_rendered_camera`).
     ``frame(true_poses)`` renders the frame exposed now, detects and localizes it, and returns the
     measurement of the frame exposed ``latency_frames`` earlier as ``(poses (n, 3), valid)``; valid is
     False for frames not yet delivered, dropped frames, and frames where any robot was not found.
+
+    ``pipeline`` (with ``latency_frames >= 1``): the sensor model (its random draws are taken here, in
+    order), detection and localization of a frame run on one worker thread while the caller goes on
+    (the AprilTag library and OpenCV release the GIL), as a real camera pipeline does; the frame's measurement is waited for only when it is due, so the
+    results are exactly those of the sequential camera (every frame is still rendered, detected and
+    localized, in order, by the same objects). ``last_image`` and ``last_result`` wait for pending
+    frames.
     """
 
-    def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector,
+    def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector | TagTracker,
                  rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
-                 drop_probability: float = 0.0) -> None:
+                 drop_probability: float = 0.0, pipeline: bool = False) -> None:
         if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not math.isfinite(rate) or rate <= 0:
             raise ParameterError("camera.rate", rate, "must be a finite number > 0 (Hz)")
         if isinstance(latency_frames, bool) or not isinstance(latency_frames, int) or latency_frames < 0:
             raise ParameterError("camera.latency_frames", latency_frames, "must be an integer >= 0")
         if not (isinstance(drop_probability, (int, float)) and 0 <= drop_probability < 1):
             raise ParameterError("camera.drop_probability", drop_probability, "must be in [0, 1)")
+        if not isinstance(pipeline, bool):
+            raise ParameterError("render.pipeline", pipeline, "must be true or false")
         self.renderer, self.localizer, self.detector = renderer, localizer, detector
         self.rng, self.rate, self.latency_frames, self.drop_probability = rng, float(rate), latency_frames, float(drop_probability)
+        self.pipeline = pipeline
+        self._executor: ThreadPoolExecutor | None = None
+        self._executor_pid = 0
         self.camera_info = renderer.camera.camera_info()
+        self._queue: deque[Any] = deque()
         self.reset()
 
+    def _drain(self) -> None:
+        """Wait for every frame still being detected (in order)."""
+        for item in self._queue:
+            if isinstance(item, Future):
+                item.result()
+
+    @property
+    def last_image(self) -> np.ndarray | None:
+        """The newest rendered frame, uint8 (None before the first)."""
+        self._drain()
+        return self._last_image
+
+    @property
+    def last_result(self):
+        """The :class:`~snpd.vision.LocateResult` of the newest rendered frame (None before the first)."""
+        self._drain()
+        return self._last_result
+
     def reset(self) -> None:
-        self._queue: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._drain()
+        if hasattr(self.detector, "reset"):  # a TagTracker forgets its tracks
+            self.detector.reset()
+        self._queue = deque()
         self._prev: np.ndarray | None = None
         self._k = 0
         self.localizer.reset()
-        self.last_image: np.ndarray | None = None
-        self.last_result = None
+        self._last_image: np.ndarray | None = None
+        self._last_result = None
         self.stats = {"frames": 0, "dropped": 0, "incomplete": 0}
+
+    def _measure(self, clean: np.ndarray, draws: tuple[float, np.ndarray | None], t: float) -> tuple[np.ndarray, np.bool_]:
+        img = self.renderer.apply_sensor(clean, draws)
+        self._last_image = img
+        res = self.localizer.locate(self.detector.detect(img), t=t)
+        self._last_result = res
+        ok = res.all_found
+        if not ok:
+            self.stats["incomplete"] += 1
+        return res.poses, np.bool_(ok)
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         true_poses = np.asarray(true_poses, dtype=float)
@@ -327,29 +635,32 @@ class RenderedCamera:
         t = self._k / self.rate
         self._k += 1
         self.stats["frames"] += 1
-        meas = np.full((n, 3), np.nan)
-        ok = False
         if self.rng.random() < self.drop_probability:
             self.stats["dropped"] += 1
+            self._queue.append((np.full((n, 3), np.nan), np.bool_(False)))
         else:
-            img = self.renderer.render(true_poses, vel, self.rng)
-            self.last_image = img
-            res = self.localizer.locate(self.detector.detect(img), t=t)
-            self.last_result = res
-            meas, ok = res.poses, res.all_found
-            if not ok:
-                self.stats["incomplete"] += 1
-        self._queue.append((meas, np.bool_(ok)))
+            piped = self.pipeline and self.latency_frames > 0
+            clean = self.renderer.render_clean(true_poses, vel, copy=piped)
+            draws = self.renderer.sensor_draws(self.rng)  # on this thread: the same random stream as sequentially
+            if piped:
+                if self._executor is None or self._executor_pid != os.getpid():  # none yet, or a forked copy
+                    self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="snpd-camera")
+                    self._executor_pid = os.getpid()
+                self._queue.append(self._executor.submit(self._measure, clean, draws, t))
+            else:
+                self._queue.append(self._measure(clean, draws, t))
         if len(self._queue) <= self.latency_frames:
             return np.full((n, 3), np.nan), np.bool_(False)
-        return self._queue.popleft()
+        item = self._queue.popleft()
+        return item.result() if isinstance(item, Future) else item
 
 
 def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
                          drop_probability: float = 0.0, *, render: RenderOptions | None = None,
                          world_from_camera: str | Any = "calibrate", calibration_frames: int = 30,
                          detector: dict[str, Any] | None = None, checks: Checks | None = None,
-                         center: Sequence[float] | None = None, camera_height: float | None = None) -> RenderedCamera:
+                         center: Sequence[float] | None = None, camera_height: float | None = None,
+                         tracking: bool = True, pipeline: bool = False) -> RenderedCamera:
     """The rendered overhead camera for ``n_robots`` robots (robot i carries tag i).
 
     ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered
@@ -357,8 +668,16 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     renderer's exact pose), or a 4x4 matrix. ``center`` moves the camera over another floor point
     (and the default reference tag with it); ``camera_height`` overrides the 2.0 m default (the
     paper's circle with a follower 0.6 m behind needs about 3 m to stay in view).
-    ``detector`` holds :class:`TagDetector` keyword arguments. Unknown keywords raise ``TypeError``.
+    ``detector`` holds :class:`TagDetector` keyword arguments. ``tracking`` (default True) detects the
+    robots' tags in regions of interest predicted from the previous frame
+    (:class:`~snpd.vision.track.TagTracker`: the same detections as a full-frame search, several
+    times faster); False searches every full frame. ``pipeline=True`` runs the sensor model,
+    detection and localization of each frame on a worker thread while the loop goes on (identical
+    results, see :class:`RenderedCamera`); off by default: on the shared 2-core machine it was not
+    faster (docs/benchmarks_twin.md). Unknown keywords raise ``TypeError``.
     """
+    if not isinstance(tracking, bool):
+        raise ParameterError("render.tracking", tracking, "must be true or false")
     opts = render or RenderOptions()
     if center is not None:
         ref = opts.reference_tag
@@ -383,7 +702,8 @@ def make_rendered_camera(n_robots: int, rng: np.random.Generator, rate: float = 
     else:
         wTc = world_from_camera
     loc = Localizer(renderer.camera, wTc, renderer.robots, checks)
-    return RenderedCamera(renderer, loc, det, rng, rate, latency_frames, drop_probability)
+    finder = TagTracker(det, tag_ids=[r.tag_id for r in renderer.robots]) if tracking else det
+    return RenderedCamera(renderer, loc, finder, rng, rate, latency_frames, drop_probability, pipeline)
 
 
 def render_frame(poses: Any, options: RenderOptions | None = None, rng: np.random.Generator | None = None,

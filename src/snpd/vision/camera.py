@@ -180,22 +180,24 @@ class CameraModel:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.dist != 0.0))
+        return any(v != 0.0 for v in self.distortion)
 
     # ---- projection -------------------------------------------------------------------------
     def distort_normalized(self, xn: np.ndarray) -> np.ndarray:
         """Apply the lens model to normalized image coordinates ``(..., 2)``."""
         xn = np.asarray(xn, dtype=float)
-        d = self.dist
+        d = self.distortion
         k1, k2, p1, p2, k3 = d[:5]
         x, y = xn[..., 0], xn[..., 1]
-        r2 = x * x + y * y
+        xx, yy, xy = x * x, y * y, x * y
+        r2 = xx + yy
         radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        if d.size == 8:
+        if len(d) == 8:
             radial = radial / (1.0 + r2 * (d[5] + r2 * (d[6] + r2 * d[7])))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return np.stack([xd, yd], axis=-1)
+        out = np.empty(xn.shape)
+        out[..., 0] = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * xx)
+        out[..., 1] = y * radial + p1 * (r2 + 2.0 * yy) + 2.0 * p2 * xy
+        return out
 
     def normalized_to_pixels(self, xn: np.ndarray, distort: bool = True) -> np.ndarray:
         xd = self.distort_normalized(xn) if distort else np.asarray(xn, dtype=float)
@@ -206,16 +208,33 @@ class CameraModel:
         P = np.asarray(points_cam, dtype=float)
         return self.normalized_to_pixels(P[..., :2] / P[..., 2:3], distort)
 
-    def undistort_pixels(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
-        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates (fixed-point inversion)."""
+    def undistort_pixels(self, uv: np.ndarray, iterations: int = 20, tol: float = 1e-15) -> np.ndarray:
+        """Normalized, undistorted coordinates ``(..., 2)`` of pixel coordinates.
+
+        Inverts the lens model by OpenCV's fixed-point iteration (``cv2.undistortPoints``), at most
+        ``iterations`` steps, stopping early once the reprojection error is below ``tol``; agrees with
+        :meth:`_undistort_fixed_point` (the same inversion in numpy) to 1e-15 (tested).
+        """
         uv = np.asarray(uv, dtype=float)
-        xd = np.stack([(uv[..., 0] - self.cx) / self.fx, (uv[..., 1] - self.cy) / self.fy], axis=-1)
+        if not self.has_distortion or uv.size == 0:
+            return self._undistort_fixed_point(uv, 0)
+        import cv2
+
+        pts = np.ascontiguousarray(uv.reshape(-1, 1, 2))
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(iterations), float(tol))
+        return cv2.undistortPoints(pts, self.K, self.dist, criteria=crit).reshape(uv.shape)
+
+    def _undistort_fixed_point(self, uv: np.ndarray, iterations: int = 20) -> np.ndarray:
+        """The same inversion in numpy: ``x <- x - (distort(x) - x_d)``, ``iterations`` times."""
+        uv = np.asarray(uv, dtype=float)
+        xd = np.empty(uv.shape)
+        xd[..., 0] = (uv[..., 0] - self.cx) / self.fx
+        xd[..., 1] = (uv[..., 1] - self.cy) / self.fy
         if not self.has_distortion:
             return xd
         x = xd.copy()
         for _ in range(iterations):
-            err = self.distort_normalized(x) - xd
-            x = x - err
+            x -= self.distort_normalized(x) - xd
         return x
 
     def camera_info(self) -> dict[str, Any]:
