@@ -120,3 +120,20 @@ def test_batch_of_formations_equals_single_runs():
         single = run_scenario(s)
         np.testing.assert_array_equal(batch["follower_pose"][:, b], single["follower_pose"])
         np.testing.assert_array_equal(batch["min_distance"][:, b], single["min_distance"])
+
+
+def test_wedge_of_four_with_the_rendered_camera():
+    pytest.importorskip("cv2")
+    pytest.importorskip("apriltag")
+    from pathlib import Path
+
+    from snpd.config import load_scenario
+
+    s = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "wedge_rendered.yaml")
+    assert s.camera_kind == "render" and formation_of(s).n == 4
+    summary = summarize(run_scenario(s), s)
+    assert summary["frames_valid_fraction"] > 0.95
+    for f in summary["followers"]:
+        assert f["rms_error_m"]["last_10s"] < 0.02
+        assert f["failure_time_s"] is None
+    assert summary["min_distance_m"] > 0.3
