@@ -52,3 +52,27 @@ def test_import_layering():
                 if name.startswith("snpd."):
                     dep = _layer(name)
                     assert LAYERS.index(dep) <= LAYERS.index(own), f"{mod} imports {name} from above"
+
+
+def test_setup_py_is_readable_by_colcon():
+    # colcon's ament_python build runs setup.py up to its configuration and reads the result back
+    # with ast.literal_eval; a SpecifierSet (pyproject's requires-python) made that fail
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from setuptools import setup  # noqa: F401  (setuptools' distutils)\n"
+        "from distutils.core import run_setup\n"
+        "dist = run_setup('setup.py', script_args=('--dry-run',), stop_after='config')\n"
+        "skip = ('cmdclass', 'distclass', 'ext_modules', 'metadata')\n"
+        "data = {k: v for k, v in dist.__dict__.items() if not k.startswith('_') and not callable(v)"
+        " and k not in skip and k not in dist.display_option_names}\n"
+        "data['metadata'] = {k: v for k, v in dist.metadata.__dict__.items() if k not in ('license_files', 'provides_extras')}\n"
+        "sys.stdout.write(repr(data))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    data = ast.literal_eval(out.stdout)
+    assert data["metadata"]["name"] == "snpd" and data["python_requires"] == ">=3.11"
+    assert ("share/snpd", ["package.xml"]) in data["data_files"]
