@@ -93,6 +93,25 @@ def bench_sweep(n: int, duration: float, workers: int) -> float:
         return time.perf_counter() - t0
 
 
+def profile_batch(B: int, duration: float, top: int = 12) -> list[tuple[str, float]]:
+    """Where a lockstep batch spends its time: cumulative seconds of the project's functions."""
+    import cProfile
+    import pstats
+
+    sc = scenarios(B, duration)
+    prof = cProfile.Profile()
+    prof.enable()
+    simulate_group(sc)
+    prof.disable()
+    stats = pstats.Stats(prof).stats
+    rows = []
+    for (file, line, name), (_, _, _, cum, _) in stats.items():
+        if "/snpd/" in file:
+            rows.append((f"{file.split('/snpd/', 1)[1]}:{name}", cum))
+    rows.sort(key=lambda r: -r[1])
+    return rows[:top]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
@@ -113,6 +132,7 @@ def main() -> None:
     sweep_rate = n_sweep * 1500 / sweep_s
     print(f"sweep of {n_sweep} runs x 50 s on 2 workers: {sweep_s:.1f} s ({sweep_rate:,.0f} steps/s)", flush=True)
 
+    prof = profile_batch(10_000, 2.0 if args.quick else 4.0)
     lines = [
         "## Controller and simulators (`benchmarks/core.py`)",
         "",
@@ -133,7 +153,17 @@ def main() -> None:
         "eq (4), saturation, and the exact integration of both robots. The batch is the same code on arrays;",
         "the looped single run is the same code with a batch of one, paying numpy's per-call overhead per run.",
         "",
-    ]
+        "The issue's target of 10 million control steps per second at B = 10,000 is **not reached**: that",
+        "is 1 ms per lockstep step for 10,000 runs, while one step is some 200 numpy operations on",
+        "arrays of 10,000 elements (5-20 µs each), plus the per-run random streams of the camera model.",
+        "Reaching it would take a compiled kernel of the fused step (numba or C; roughly 30 ns per",
+        "run-step of arithmetic) — a second implementation of the math that this project has so far",
+        "avoided. Where the time goes (cProfile, B = 10,000, cumulative seconds including the",
+        "profiler's overhead):",
+        "",
+        "| function | cumulative s |",
+        "|---|---|",
+    ] + [f"| `{name}` | {cum:.2f} |" for name, cum in prof] + [""]
     out = ROOT / "docs" / "benchmarks_core.md"
     out.write_text("\n".join(lines))
     print(f"wrote {out}")
