@@ -6,6 +6,13 @@ step per follower whenever a new follower pose pairs with a leader pose of the s
 Publishes ``/<follower>/cmd_vel`` (``ros.cmd_vel_type``) and ``/<follower>/formation_state``
 (layout in :mod:`snpd.ros.conversions`).
 
+Formations (``formation`` in the config, :mod:`snpd.shapes`): each follower pairs with its own
+leader's pose (the lead robot or another follower) and, behind a follower, takes the command last
+sent to that follower as its feedforward. The references follow the config's
+``formation_switches`` (times from the controller's start), and a JSON message on ``/formation``
+(std_msgs/String, e.g. ``{"shape": "line_abreast", "spacing": 0.5, "blend": 5}``) switches the shape
+now, the references moving smoothly over ``blend`` seconds; a switch must keep who follows whom.
+
 Safety (the TurtleBot3 keeps its last command forever): zero is published at start, when a pose is
 non-finite or jumps impossibly, when the newest pose gets older than ``ros.stale_limit``, when the
 controller raises, and on shutdown. Out-of-order and future stamps are dropped. Every rejection
@@ -21,7 +28,9 @@ from dataclasses import replace
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from snpd.experiment import schedule_of
 from snpd.formation import FormationController, saturate
+from snpd.shapes import ReferenceSchedule
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, flush_wait, run_node
 from snpd.ros.safety import PoseGate, is_stale
@@ -36,12 +45,24 @@ def _controller_for(settings: Settings, j: int) -> FormationController:
     return FormationController(replace(c, reference=tuple(ref[j if ref.shape[0] > 1 else 0])))
 
 
+def _schedule(settings: Settings) -> ReferenceSchedule | None:
+    """The formation's reference schedule, or None without a formation (fixed references)."""
+    if settings.scenario.formation is None:
+        return None
+    return schedule_of(settings.scenario)
+
+
 class FormationControllerNode(SnpdNode):
     def __init__(self) -> None:
         super().__init__("formation_controller")
         r = self.settings.ros
         self.leader, self.followers = r.leader, list(r.followers)
         self.controllers = [_controller_for(self.settings, j) for j in range(len(self.followers))]
+        self.leader_of = self.settings.leader_of()
+        self.dependents = {n: [f for f in self.followers if self.leader_of[f] == n or f == n] for n in r.robots}
+        self.schedule = _schedule(self.settings)
+        self.t0 = self.now_s()
+        self.last_cmd = {f: np.zeros(2) for f in self.followers}
         self.gates = {n: PoseGate(n, r.max_speed, r.jump_tolerance, r.max_future) for n in r.robots}
         self.last_step_stamp = {f: -math.inf for f in self.followers}
         self.stopped = {f: True for f in self.followers}
@@ -55,6 +76,8 @@ class FormationControllerNode(SnpdNode):
             self.create_subscription(cv.PoseStamped, f"/{n}/pose", lambda m, n=n: self._on_pose(n, m), qos)
         if self.settings.scenario.controller.leader_velocity == "commanded":
             self.create_subscription(tw, f"/{self.leader}/cmd_vel", self._on_leader_cmd, qos)
+        if self.schedule is not None:
+            self.create_subscription(cv.String, "/formation", self._on_formation, qos)
         self.create_timer(1.0 / r.watchdog_rate, self._watchdog)
         for f in self.followers:
             self._zero(f, "start: no pose yet", log=False)
@@ -81,16 +104,50 @@ class FormationControllerNode(SnpdNode):
         if not verdict.ok:
             self.warn(f"{verdict.reason}:{robot}", f"rejected pose: {verdict.detail}")
             if verdict.unsafe:
-                for f in (self.followers if robot == self.leader else [robot]):
+                for f in self._affected(robot):
                     self._zero(f, f"bad pose of {robot} ({verdict.reason})")
             return
-        for f in (self.followers if robot == self.leader else [robot]):
+        for f in self.dependents[robot]:
             self._try_step(f)
+
+    def _affected(self, robot: str) -> list[str]:
+        """Followers whose control uses this robot's pose: itself and, down the chains, the ones behind it."""
+        out, todo = [], [robot]
+        while todo:
+            n = todo.pop()
+            for f in self.dependents.get(n, []):
+                if f not in out:
+                    out.append(f)
+                    if f != n:
+                        todo.append(f)
+        return out
+
+    def _on_formation(self, msg) -> None:
+        import json
+
+        from snpd.shapes import formation_from_spec
+
+        try:
+            spec = json.loads(msg.data)
+            if not isinstance(spec, dict):
+                raise ValueError("must be a JSON object")
+            blend = float(spec.pop("blend", 2.0))
+            if "shape" in spec:
+                spec.setdefault("followers", len(self.followers))
+            new = formation_from_spec(spec)
+            self.schedule.switches.append((self.now_s() - self.t0, new, blend))
+            ReferenceSchedule(self.schedule.start, self.schedule.switches)  # validates: same leaders, times
+        except (ValueError, TypeError) as exc:
+            if self.schedule.switches and self.schedule.switches[-1][0] == self.now_s() - self.t0:
+                self.schedule.switches.pop()
+            self.warn("formation_msg", f"rejected /formation {msg.data!r}: {exc}")
+            return
+        self.get_logger().info(f"formation switch: {msg.data} (blend {blend:g} s)")
 
     # --- control ----------------------------------------------------------------------------------
 
     def _try_step(self, f: str) -> None:
-        lg, fg = self.gates[self.leader], self.gates[f]
+        lg, fg = self.gates[self.leader_of[f]], self.gates[f]
         if lg.stamp is None or fg.stamp is None or fg.stamp <= self.last_step_stamp[f]:
             return
         tol = self.settings.ros.pair_tolerance or 0.5 / self.settings.scenario.camera.rate
@@ -98,10 +155,15 @@ class FormationControllerNode(SnpdNode):
             return
         j = self.followers.index(f)
         s = self.settings
-        lv = self.leader_cmd
-        if s.scenario.controller.leader_velocity == "commanded" and lv is None:
-            self.warn("no_leader_cmd", f"no {self.leader}/cmd_vel received yet: feedforward (0, 0)")
-            lv = np.zeros(2)
+        if self.leader_of[f] != self.leader:
+            lv = self.last_cmd[self.leader_of[f]]  # what the follower in front executes now
+        else:
+            lv = self.leader_cmd
+            if s.scenario.controller.leader_velocity == "commanded" and lv is None:
+                self.warn("no_leader_cmd", f"no {self.leader}/cmd_vel received yet: feedforward (0, 0)")
+                lv = np.zeros(2)
+        if self.schedule is not None:
+            self.controllers[j].reference = self.schedule.at(self.now_s() - self.t0)[j]
         stamp = fg.stamp
         try:
             out = self.controllers[j].step(lg.pose, fg.pose, lv, stamp)
@@ -132,6 +194,7 @@ class FormationControllerNode(SnpdNode):
         }))
 
     def _publish_cmd(self, f: str, v: float, w: float, now: float) -> None:
+        self.last_cmd[f] = np.array([v, w])
         self.cmd_pub[f].publish(cv.make_twist(self.settings.ros.cmd_vel_type, v, w, now, f"{f}/base_footprint"))
 
     def _zero(self, f: str, reason: str, log: bool = True) -> None:
@@ -148,7 +211,7 @@ class FormationControllerNode(SnpdNode):
         now = self.now_s()
         period = 1.0 / r.watchdog_rate
         for f in self.followers:
-            lg, fg = self.gates[self.leader], self.gates[f]
+            lg, fg = self.gates[self.leader_of[f]], self.gates[f]
             newest = None if lg.stamp is None or fg.stamp is None else min(lg.stamp, fg.stamp)
             if not is_stale(newest, now, r.stale_limit, period):
                 continue

@@ -158,16 +158,34 @@ class Settings:
     vision: dict[str, Any] | None = None
 
     def check_followers(self) -> None:
-        """The number of follower start poses and references must match ``ros.followers``."""
+        """The number of follower start poses and references (or the formation's followers) must
+        match ``ros.followers``."""
         import numpy as np
 
+        from snpd.experiment import formation_of
+
         n = len(self.ros.followers)
+        if self.scenario.formation is not None:
+            form = formation_of(self.scenario)
+            if form.n != n:
+                raise ConfigError("formation", self.scenario.formation, f"has {form.n} followers, ros.followers {n}")
+            return
         fi = np.asarray(self.scenario.follower_initial, dtype=float)
         if not ((fi.ndim == 1 and n == 1) or (fi.ndim == 2 and fi.shape[0] == n)):
             raise ConfigError("follower_initial", self.scenario.follower_initial, f"needs one (x, y, theta) per follower ({n})")
         ref = np.atleast_2d(np.asarray(self.scenario.controller.reference, dtype=float))
         if ref.shape[0] not in (1, n):
             raise ConfigError("controller.reference", self.scenario.controller.reference, f"needs one (x*, y*) or one per follower ({n})")
+
+    def leader_of(self) -> dict[str, str]:
+        """Each follower's leader, by namespace (the formation's chains and trees; without a
+        formation every follower follows the lead robot)."""
+        from snpd.experiment import formation_of
+
+        r = self.ros
+        names = [r.leader, *r.followers]
+        parents = formation_of(self.scenario).parents if self.scenario.formation is not None else (0,) * len(r.followers)
+        return {f: names[p] for f, p in zip(r.followers, parents)}
 
 
 def split_config(data: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:

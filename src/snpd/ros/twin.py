@@ -34,6 +34,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from snpd.formation import world_pose
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
+from snpd.experiment import follower_starts
 from snpd.sim.camera_model import ModelCamera
 from snpd.sim.paths import make_path
 from snpd.sim.turtlebot3 import TurtleBot3, body_velocity
@@ -46,7 +47,7 @@ def initial_poses(settings) -> np.ndarray:
     ``follower_initial`` (leader frame) — the same placement as :func:`snpd.experiment.run_scenario`."""
     s = settings.scenario
     lead = np.asarray(make_path(s.path, settings.base_dir).initial_pose, dtype=float)
-    rel = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
+    rel = follower_starts(s) if s.formation is not None else np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
     return np.concatenate([lead[None], world_pose(lead, rel)], axis=0)
 
 
