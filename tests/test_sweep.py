@@ -75,6 +75,7 @@ def test_results_match_direct_batch_runs(tmp_path):
         assert float(row["final_w1_x"]) == pytest.approx(exp["final_w1_x"], rel=1e-12)
         assert float(row["rms_error_last_10s_m"]) == pytest.approx(exp["rms_error_last_10s_m"], rel=1e-12)
         assert int(row["failed"]) == exp["failed"]
+        assert float(row["min_distance_m"]) == pytest.approx(exp["min_distance_m"], rel=1e-12) and exp["min_distance_m"] > 0.3
 
 
 def test_interrupted_sweep_resumes_without_redoing(tmp_path):

@@ -62,6 +62,7 @@ METRIC_COLUMNS = (
     "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
     "rms_error_all_m", "rms_error_last_10s_m", "max_error_last_10s_m", "final_error_m",
     "saturation_all", "saturation_last_10s", "failure_time_s", "failed", "frames_valid_fraction",
+    "min_distance_m",
 )
 
 
@@ -210,6 +211,7 @@ def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
         "saturation_all": summary["saturation_fraction"]["all"],
         "saturation_last_10s": summary["saturation_fraction"]["last_10s"],
         "failure_time_s": ft, "failed": int(ft is not None), "frames_valid_fraction": summary["frames_valid_fraction"],
+        "min_distance_m": summary.get("min_distance_m"),
     }
 
 
