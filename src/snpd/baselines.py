@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import ekf_update, neuron_inputs, neuron_output
+from snpd.neuron import check_psd, ekf_update, neuron_inputs, neuron_output
 
 __all__ = ["FixedPD", "GradientNeuronPD", "SNPID"]
 
@@ -225,19 +225,6 @@ class GradientNeuronPD(_TwoInputNeuron):
                 f"normalized={self.normalized!r}, eps={self.eps!r})")
 
 
-def _check_psd(name: str, M: np.ndarray, n: int, definite: bool) -> None:
-    if M.shape[-2:] != (n, n):
-        raise ParameterError(name, M.tolist(), f"must be a {n}x{n} matrix (or a batch of them), got shape {M.shape}")
-    if not np.allclose(M, np.swapaxes(M, -1, -2), rtol=1e-12, atol=1e-15):
-        raise ParameterError(name, M.tolist(), "must be symmetric")
-    eig = np.linalg.eigvalsh(M)
-    tol = 1e-12 * max(1.0, float(np.max(np.abs(M))))
-    if definite and np.any(eig <= 0.0):
-        raise ParameterError(name, M.tolist(), f"must be positive definite (eigenvalues {eig.tolist()})")
-    if not definite and np.any(eig < -tol):
-        raise ParameterError(name, M.tolist(), f"must be positive semi-definite (eigenvalues {eig.tolist()})")
-
-
 class SNPID(_TwoInputNeuron):
     """Single-neuron PID trained by the regularized EKF (the paper's refs 9-10).
 
@@ -277,8 +264,8 @@ class SNPID(_TwoInputNeuron):
             raise ParameterError("lam", lam, "must satisfy 0 <= lam < 1 (regularization gain)")
         P0a = _number_array("P0", np.eye(3) if P0 is None else P0)
         Qa = _number_array("Q", 0.01 * np.eye(3) if Q is None else Q)
-        _check_psd("P0", P0a, 3, definite=True)
-        _check_psd("Q", Qa, 3, definite=False)
+        check_psd("P0", P0a, definite=True, n=3)
+        check_psd("Q", Qa, definite=False, n=3)
         w0a = _number_array("w0", w0, nonneg=True)
         if w0a.shape[-1:] != (3,):
             raise ParameterError("w0", w0, f"must have 3 entries (w_P, w_D, w_I), got shape {w0a.shape}")

@@ -63,9 +63,10 @@ def ekf_update(
     return w_next, P_next, K
 
 
-def _check_psd(name: str, M: np.ndarray, definite: bool) -> None:
-    if M.shape[-2:] != (2, 2):
-        raise ParameterError(name, M.tolist(), f"must be a 2x2 matrix (or a batch of them), got shape {M.shape}")
+def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:
+    """``M`` (or each matrix of a batch) is a finite, symmetric, positive (semi-)definite n x n matrix."""
+    if M.shape[-2:] != (n, n):
+        raise ParameterError(name, M.tolist(), f"must be a {n}x{n} matrix (or a batch of them), got shape {M.shape}")
     if not np.all(np.isfinite(M)):
         raise ParameterError(name, M.tolist(), "must be finite")
     if not np.allclose(M, np.swapaxes(M, -1, -2), rtol=1e-12, atol=1e-15):
@@ -104,8 +105,8 @@ def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any)
         raise ParameterError("lam", out["lam"].tolist(), "must satisfy 0 <= lam < 1 (regularization gain)")
     P0a = _as_float_array("P0", P0)
     Qa = _as_float_array("Q", Q)
-    _check_psd("P0", P0a, definite=True)
-    _check_psd("Q", Qa, definite=False)
+    check_psd("P0", P0a, definite=True)
+    check_psd("Q", Qa, definite=False)
     w0a = _as_float_array("w0", w0)
     if w0a.shape[-1:] != (2,):
         raise ParameterError("w0", w0, f"must have 2 entries (w1, w2), got shape {w0a.shape}")

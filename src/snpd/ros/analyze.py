@@ -24,17 +24,9 @@ from snpd.experiment import summarize, write_run
 from snpd.formation import offset_point, relative_pose
 from snpd.report import write_figures
 from snpd.ros.settings import Settings, load_settings
+from snpd.ros.state_layout import STATE_FIELDS  # no ROS import: analysis runs anywhere
 
 __all__ = ["read_bag", "series_from_bag", "analyze"]
-
-STATE_FIELDS = (  # == snpd.ros.conversions.STATE_FIELDS (kept here so analysis needs no ROS install)
-    "t", "stamp", "valid",
-    "leader_x", "leader_y", "leader_theta", "follower_x", "follower_y", "follower_theta",
-    "leader_v", "leader_w", "e_x", "e_y",
-    "w1_x", "w2_x", "w1_y", "w2_y",
-    "P11_x", "P12_x", "P22_x", "P11_y", "P12_y", "P22_y",
-    "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated",
-)
 
 
 def _stamp(msg: Any) -> float:

@@ -32,22 +32,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from snpd.ros.images import Intrinsics, image_array, intrinsics_from_fields
+from snpd.ros.state_layout import STATE_FIELDS, STATE_LABEL  # re-exported
 
 __all__ = [
     "STATE_FIELDS", "STATE_LABEL", "stamp_to_sec", "sec_to_stamp", "yaw_to_quaternion", "quaternion_to_yaw",
     "pose_from_msg", "pose_to_msg", "twist_type", "make_twist", "twist_from_msg", "odometry_msg",
     "state_msg", "state_from_msg", "image_from_msg", "intrinsics_from_msg", "image_msg", "camera_info_msg",
 ]
-
-STATE_LABEL = "snpd.formation_state.v1"
-STATE_FIELDS = (
-    "t", "stamp", "valid",
-    "leader_x", "leader_y", "leader_theta", "follower_x", "follower_y", "follower_theta",
-    "leader_v", "leader_w", "e_x", "e_y",
-    "w1_x", "w2_x", "w1_y", "w2_y",
-    "P11_x", "P12_x", "P22_x", "P11_y", "P12_y", "P22_y",
-    "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated",
-)
 
 
 def stamp_to_sec(stamp: Any) -> float:
