@@ -10,9 +10,7 @@ from snpd.config import dump_yaml
 from snpd.experiment import Scenario, run_scenario, summarize, with_lambda, write_run
 from snpd.report import comparison_table, write_figures
 
-__all__ = ["reproduce", "PAPER_LAMBDA"]
-
-PAPER_LAMBDA = 1e-3  # Sec. 5
+__all__ = ["reproduce"]
 
 
 def reproduce(scenario: Scenario, out_dir: str | Path, base_dir: str | Path | None = None) -> dict[str, Any]:

@@ -26,7 +26,7 @@ from snpd.sim.camera_model import ModelCamera
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 
-__all__ = ["Camera", "BatchCamera", "simulate", "run_formation", "SERIES_FIELDS", "METRIC_FIELDS"]
+__all__ = ["Camera", "BatchCamera", "simulate", "run_formation", "METRIC_FIELDS"]
 
 
 class Camera(Protocol):
@@ -52,11 +52,6 @@ class _OneRunAsBatch:
         return np.asarray(meas, dtype=float)[None], np.asarray(valid, dtype=bool).reshape(1)
 
 
-SERIES_FIELDS = (
-    "t", "valid", "leader_pose", "follower_pose", "leader_meas", "follower_meas", "leader_cmd",
-    "e_x", "e_y", "e_x_true", "e_y_true", "weights_x", "weights_y", "P_x", "P_y",
-    "u_x", "u_y", "v_raw", "w_raw", "v", "w", "saturated",
-)
 # what record="metrics" keeps: enough for every metric of summary.json, at a fraction of the memory
 METRIC_FIELDS = ("t", "valid", "error_norm", "saturated", "weights_final", "weights_max", "min_distance")
 
