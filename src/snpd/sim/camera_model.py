@@ -83,6 +83,7 @@ class BatchModelCamera:
         self._runs = np.arange(len(params))
         self._k = 0
         self._sigma: np.ndarray | None = None
+        self._z: np.ndarray | None = None
 
     def _sigmas(self, n_robots: int) -> np.ndarray:
         sigma = np.empty((len(self.params), n_robots, 3))
@@ -92,8 +93,13 @@ class BatchModelCamera:
         return sigma
 
     def _refill(self, n_robots: int) -> None:
-        self._z = np.stack([noise.standard_normal((self.chunk, n_robots, 3)) for noise, _ in self._streams], axis=1)
-        self._u = np.stack([drops.random(self.chunk) for _, drops in self._streams], axis=1)
+        # each run's block is drawn straight into its contiguous slice (no per-run temporaries)
+        if self._z is None or self._z.shape[2] != n_robots:
+            self._z = np.empty((len(self.params), self.chunk, n_robots, 3))
+            self._u = np.empty((len(self.params), self.chunk))
+        for b, (noise, drops) in enumerate(self._streams):
+            noise.standard_normal(out=self._z[b])
+            drops.random(out=self._u[b])
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         true_poses = np.asarray(true_poses, dtype=float)
@@ -105,10 +111,10 @@ class BatchModelCamera:
             self._kept = np.zeros((self._size, len(self.params)), dtype=bool)
         if i == 0:
             self._refill(n_robots)
-        noisy = true_poses + self._sigma * self._z[i]
+        noisy = true_poses + self._sigma * self._z[:, i]
         noisy[..., 2] = np.mod(noisy[..., 2] + np.pi, 2.0 * np.pi) - np.pi
         self._noisy[k % self._size] = noisy
-        self._kept[k % self._size] = self._u[i] >= self._drop
+        self._kept[k % self._size] = self._u[:, i] >= self._drop
         slot = (k - self._latency) % self._size
         valid = (k >= self._latency) & self._kept[slot, self._runs]
         meas = np.where(valid[:, None, None], self._noisy[slot, self._runs], np.nan)
