@@ -64,8 +64,8 @@ def machine_table(info: dict[str, str]) -> list[str]:
 CASES = {
     # name: (render options, detector options, description)
     "2m": (dict(), dict(), "camera 2.0 m up (renderer default), tags about 33 px, quad_decimate 2 (detector default)"),
-    "3m": (dict(camera_height=3.0, center=(0.0, 0.55)), dict(quad_decimate=1.5),
-           "camera 3.0 m up over (0, 0.55) (the twin's `snpd reproduce --camera render` set-up), tags about 22 px, quad_decimate 1.5"),
+    "3m": (dict(camera_height=3.0, center=(0.0, 0.75)), dict(quad_decimate=1.5),
+           "camera 3.0 m up over (0, 0.75) (the twin's `snpd reproduce --camera render` set-up), tags about 22 px, quad_decimate 1.5"),
     "exit": (dict(), dict(), "camera 2.0 m up, quad_decimate 2, robots on a wider ellipse that leaves the field of view "
              "(tags lost and found again: the tracker's fallbacks at work)"),
 }
