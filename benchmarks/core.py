@@ -15,8 +15,6 @@ Writes docs/benchmarks_core.md (machine, versions, figures, ratios).
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
@@ -33,18 +31,8 @@ from snpd.experiment import run_scenario  # noqa: E402
 from snpd.formation import FormationController  # noqa: E402
 from snpd.sweep import load_sweep, run_sweep  # noqa: E402
 
-
-def machine() -> dict[str, str]:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": str(os.cpu_count()), "python": platform.python_version(), "numpy": np.__version__,
-            "platform": platform.platform()}
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from machine import basic_info  # noqa: E402
 
 
 def bench_controller(steps: int) -> float:
@@ -117,7 +105,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
     args = ap.parse_args()
     dur = 2.0 if args.quick else 10.0
-    info = machine()
+    info = basic_info()
     us = bench_controller(2000 if args.quick else 20000)
     print(f"controller step: {us:.1f} us", flush=True)
     single = bench_single_loop(3 if args.quick else 20, dur)
@@ -136,7 +124,7 @@ def main() -> None:
     lines = [
         "## Controller and simulators (`benchmarks/core.py`)",
         "",
-        f"Machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}, numpy {info['numpy']}; "
+        f"Machine: {info['CPU']}, {info['cores']} cores; Python {info['Python']}, numpy {info['numpy']}; "
         f"{info['platform']}. Measured {time.strftime('%Y-%m-%d')}{' (quick mode)' if args.quick else ''}.",
         "",
         "| what | result |",

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from machine import basic_info  # noqa: E402
 
 
 def machine_info() -> dict[str, str]:
@@ -35,15 +37,6 @@ def machine_info() -> dict[str, str]:
 
     import cv2
 
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-
     def version(dist: str) -> str:
         try:
             return md.version(dist)
@@ -51,7 +44,7 @@ def machine_info() -> dict[str, str]:
             return "not installed"
 
     return {
-        "CPU": cpu, "cores": str(os.cpu_count()), "Python": platform.python_version(), "numpy": np.__version__,
+        **{k: v for k, v in basic_info().items() if k != "platform"},
         "opencv": cv2.__version__, "apriltag-python": version("apriltag-python"),
         "OpenCV threads": str(cv2.getNumThreads()), "load average (1 min) at start": f"{os.getloadavg()[0]:.2f}",
     }

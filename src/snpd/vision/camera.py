@@ -117,7 +117,8 @@ def look_at(position: Any, target: Any, up: Any = (0.0, 1.0, 0.0)) -> np.ndarray
     return T
 
 
-def _number(name: str, value: Any, positive: bool = False) -> float:
+def _number(name: str, value: Any, positive: bool = False, nonneg: bool = False) -> float:
+    """A finite number (> 0 with ``positive``, >= 0 with ``nonneg``), else ParameterError naming it."""
     if isinstance(value, bool):
         raise ParameterError(name, value, "must be a number")
     try:
@@ -128,6 +129,8 @@ def _number(name: str, value: Any, positive: bool = False) -> float:
         raise ParameterError(name, value, "must be finite")
     if positive and f <= 0:
         raise ParameterError(name, value, "must be > 0")
+    if nonneg and f < 0:
+        raise ParameterError(name, value, "must be >= 0")
     return f
 
 

@@ -39,7 +39,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.vision.camera import CameraModel, check_transform, rot_z, wrap_angle
+from snpd.vision.camera import CameraModel, _number, check_transform, rot_z, wrap_angle
 from snpd.vision.detect import Detection
 from snpd.vision.tags import tag_corners
 
@@ -50,22 +50,6 @@ __all__ = [
 
 # rotation of a tag lying face up, relative to the frame it lies in: x kept, y and z flipped
 FACE_UP = np.diag([1.0, -1.0, -1.0])
-
-
-def _num(name: str, v: Any, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(v, bool):
-        raise ParameterError(name, v, "must be a number")
-    try:
-        f = float(v)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, v, "must be a number") from exc
-    if not math.isfinite(f):
-        raise ParameterError(name, v, "must be finite")
-    if positive and f <= 0:
-        raise ParameterError(name, v, "must be > 0")
-    if nonneg and f < 0:
-        raise ParameterError(name, v, "must be >= 0")
-    return f
 
 
 @dataclass(frozen=True)
@@ -85,8 +69,8 @@ class TagMount:
 
     def __post_init__(self) -> None:
         for k in ("x", "y", "yaw"):
-            object.__setattr__(self, k, _num(f"{self.prefix}.{k}", getattr(self, k)))
-        object.__setattr__(self, "height", _num(f"{self.prefix}.height", self.height, nonneg=True))
+            object.__setattr__(self, k, _number(f"{self.prefix}.{k}", getattr(self, k)))
+        object.__setattr__(self, "height", _number(f"{self.prefix}.height", self.height, nonneg=True))
 
 
 @dataclass(frozen=True)
@@ -105,7 +89,7 @@ class RobotTag:
         p = f"robots.{self.name}"
         if isinstance(self.tag_id, bool) or not isinstance(self.tag_id, (int, np.integer)) or self.tag_id < 0:
             raise ParameterError(f"{p}.tag_id", self.tag_id, "must be an integer >= 0")
-        object.__setattr__(self, "tag_size", _num(f"{p}.tag_size", self.tag_size, positive=True))
+        object.__setattr__(self, "tag_size", _number(f"{p}.tag_size", self.tag_size, positive=True))
 
 
 @dataclass(frozen=True)
@@ -120,7 +104,7 @@ class Checks:
 
     def __post_init__(self) -> None:
         for k in ("border_margin", "min_decision_margin", "max_tilt", "scale_tolerance", "max_speed", "jump_margin"):
-            object.__setattr__(self, k, _num(f"checks.{k}", getattr(self, k), nonneg=True))
+            object.__setattr__(self, k, _number(f"checks.{k}", getattr(self, k), nonneg=True))
         if isinstance(self.max_hamming, bool) or not isinstance(self.max_hamming, int) or not 0 <= self.max_hamming <= 3:
             raise ParameterError("checks.max_hamming", self.max_hamming, "must be an integer in [0, 3]")
 
