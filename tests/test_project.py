@@ -24,7 +24,7 @@ def test_readme_begins_with_two_commands_and_ci_runs_the_test_one():
 # layer order of DESIGN.md: a module may import only modules at its own level or below
 # cli sits on top: it dispatches to every command, the ROS bringup included (which starts the
 # nodes as processes); the ROS nodes never import it
-LAYERS = ["errors", "neuron", "baselines", "formation", "shapes", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "compare", "disturbance", "sweep", "ros", "cli"]
+LAYERS = ["errors", "elementwise", "neuron", "baselines", "formation", "shapes", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "compare", "disturbance", "sweep", "ros", "cli"]
 CORE = {"neuron", "formation", "vision", "sim"}
 
 

@@ -12,11 +12,17 @@ from typing import Any
 
 import numpy as np
 
+from snpd.elementwise import clip, select
 from snpd.errors import NonFiniteInputError, ParameterError
 from snpd.neuron import SNPD, validate_neuron_params
 
 __all__ = [
+    "wrap",
     "wrap_angle",
+    "relative_components",
+    "offset_components",
+    "command_components",
+    "saturate_components",
     "relative_pose",
     "world_pose",
     "offset_point",
@@ -32,11 +38,23 @@ __all__ = [
 ]
 
 
+def wrap(a: Any) -> Any:
+    """Wrap angles to (-pi, pi], on components (arrays or, compiled, scalars)."""
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return select(w == -np.pi, np.pi, w)
+
+
 def wrap_angle(a: Any) -> np.ndarray:
     """Wrap angles to (-pi, pi]."""
-    a = np.asarray(a, dtype=float)
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)
+    return wrap(np.asarray(a, dtype=float))
+
+
+def relative_components(lx: Any, ly: Any, lt: Any, fx: Any, fy: Any, ft: Any) -> tuple[Any, Any, Any]:
+    """Eq (1) on components: ``(x_ij, y_ij, theta_ij)`` from the leader's and the follower's poses."""
+    dx = fx - lx
+    dy = fy - ly
+    c, s = np.cos(lt), np.sin(lt)
+    return c * dx + s * dy, -s * dx + c * dy, wrap(ft - lt)
 
 
 def relative_pose(leader_pose: Any, follower_pose: Any) -> np.ndarray:
@@ -46,12 +64,8 @@ def relative_pose(leader_pose: Any, follower_pose: Any) -> np.ndarray:
     """
     li = np.asarray(leader_pose, dtype=float)
     fj = np.asarray(follower_pose, dtype=float)
-    dx = fj[..., 0] - li[..., 0]
-    dy = fj[..., 1] - li[..., 1]
-    c, s = np.cos(li[..., 2]), np.sin(li[..., 2])
-    x_ij = c * dx + s * dy
-    y_ij = -s * dx + c * dy
-    return np.stack(np.broadcast_arrays(x_ij, y_ij, wrap_angle(fj[..., 2] - li[..., 2])), axis=-1)
+    rel = relative_components(li[..., 0], li[..., 1], li[..., 2], fj[..., 0], fj[..., 1], fj[..., 2])
+    return np.stack(np.broadcast_arrays(*rel), axis=-1)
 
 
 def world_pose(leader_pose: Any, rel_pose: Any) -> np.ndarray:
@@ -64,10 +78,15 @@ def world_pose(leader_pose: Any, rel_pose: Any) -> np.ndarray:
     return np.stack(np.broadcast_arrays(x, y, wrap_angle(li[..., 2] + r[..., 2])), axis=-1)
 
 
+def offset_components(x_ij: Any, y_ij: Any, theta_ij: Any, d: Any) -> tuple[Any, Any]:
+    """Eq (2) on components: the control point ``(xh, yh)`` at distance ``d`` ahead of the follower."""
+    return x_ij + d * np.cos(theta_ij), y_ij + d * np.sin(theta_ij)
+
+
 def offset_point(rel_pose: Any, d: Any) -> tuple[np.ndarray, np.ndarray]:
     """Control point at distance ``d`` ahead of the follower, in the leader frame, eq (2)."""
     r = np.asarray(rel_pose, dtype=float)
-    return r[..., 0] + d * np.cos(r[..., 2]), r[..., 1] + d * np.sin(r[..., 2])
+    return offset_components(r[..., 0], r[..., 1], r[..., 2], d)
 
 
 def offset_point_rate(
@@ -88,6 +107,17 @@ def offset_point_rate(
     return c * vj - d * s * wj - vi + wi * yh, s * vj + d * c * wj - wi * xh
 
 
+def command_components(
+    u_x: Any, u_y: Any, x_ij: Any, y_ij: Any, theta_ij: Any, v_i: Any, w_i: Any, d: Any
+) -> tuple[Any, Any]:
+    """Eq (4) on components: the follower's ``(v_j, w_j)`` before saturation."""
+    xh, yh = offset_components(x_ij, y_ij, theta_ij, d)
+    b1 = u_x + v_i - w_i * yh
+    b2 = u_y + w_i * xh
+    c, s = np.cos(theta_ij), np.sin(theta_ij)
+    return c * b1 + s * b2, (-s * b1 + c * b2) / d
+
+
 def follower_command(u: Any, rel_pose: Any, leader_velocity: Any, d: Any) -> tuple[np.ndarray, np.ndarray]:
     """Follower velocities ``(v_j, w_j)`` that make ``dxh/dt = u_x``, ``dyh/dt = u_y``, eq (4).
 
@@ -97,12 +127,15 @@ def follower_command(u: Any, rel_pose: Any, leader_velocity: Any, d: Any) -> tup
     u = np.asarray(u, dtype=float)
     r = np.asarray(rel_pose, dtype=float)
     lv = np.asarray(leader_velocity, dtype=float)
-    xh, yh = offset_point(r, d)
-    vi, wi = lv[..., 0], lv[..., 1]
-    b1 = u[..., 0] + vi - wi * yh
-    b2 = u[..., 1] + wi * xh
-    c, s = np.cos(r[..., 2]), np.sin(r[..., 2])
-    return c * b1 + s * b2, (-s * b1 + c * b2) / d
+    return command_components(u[..., 0], u[..., 1], r[..., 0], r[..., 1], r[..., 2], lv[..., 0], lv[..., 1], d)
+
+
+def saturate_components(v: Any, w: Any, v_max: Any, w_max: Any) -> tuple[Any, Any, Any]:
+    """:func:`saturate` on components (arrays or, compiled, scalars)."""
+    finite = np.isfinite(v) & np.isfinite(w)
+    vs = select(finite, clip(v, -v_max, v_max), 0.0)
+    ws = select(finite, clip(w, -w_max, w_max), 0.0)
+    return vs, ws, (vs != v) | (ws != w)
 
 
 def saturate(v: Any, w: Any, v_max: Any, w_max: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,12 +144,8 @@ def saturate(v: Any, w: Any, v_max: Any, w_max: Any) -> tuple[np.ndarray, np.nda
     Returns ``(v_sat, w_sat, clipped)`` where ``clipped`` is true where either was limited.
     Non-finite commands become zero: a NaN must never reach a motor.
     """
-    v = np.asarray(v, dtype=float)
-    w = np.asarray(w, dtype=float)
-    finite = np.isfinite(v) & np.isfinite(w)
-    vs = np.where(finite, np.clip(np.nan_to_num(v), -v_max, v_max), 0.0)
-    ws = np.where(finite, np.clip(np.nan_to_num(w), -w_max, w_max), 0.0)
-    return vs, ws, (vs != v) | (ws != w)
+    with np.errstate(invalid="ignore"):  # NaN is clipped, then replaced by zero
+        return saturate_components(np.asarray(v, dtype=float), np.asarray(w, dtype=float), v_max, w_max)
 
 
 def _positive(name: str, value: Any) -> float:

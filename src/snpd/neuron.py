@@ -17,7 +17,7 @@ import numpy as np
 
 from snpd.errors import NonFiniteInputError, ParameterError
 
-__all__ = ["SNPD", "neuron_inputs", "neuron_output", "ekf_update", "validate_neuron_params"]
+__all__ = ["SNPD", "neuron_inputs", "neuron_output", "pd_output", "ekf_update", "ekf_components", "validate_neuron_params"]
 
 
 def neuron_inputs(e: np.ndarray, e_prev: np.ndarray) -> np.ndarray:
@@ -32,7 +32,31 @@ def neuron_inputs(e: np.ndarray, e_prev: np.ndarray) -> np.ndarray:
 
 def neuron_output(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Neuron output, eq (8): ``u(k) = w1(k) x1(k) + w2(k) x2(k)``."""
-    return w[..., 0] * x[..., 0] + w[..., 1] * x[..., 1]
+    return pd_output(w[..., 0], w[..., 1], x[..., 0], x[..., 1])
+
+
+def pd_output(w1: Any, w2: Any, x1: Any, x2: Any) -> Any:
+    """Eq (8) on components (arrays or, compiled, scalars)."""
+    return w1 * x1 + w2 * x2
+
+
+def ekf_components(
+    w1: Any, w2: Any, p11: Any, p12: Any, p21: Any, p22: Any, x1: Any, x2: Any, e: Any,
+    R: Any, eta: Any, lam: Any, q11: Any, q12: Any, q21: Any, q22: Any,
+) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:
+    """Eqs (9)-(11) and the clamp on components: the one implementation, for numpy arrays and,
+    compiled, for scalars. ``H = x`` (eq 12). Returns ``(w1+, w2+, P11+, P12+, P21+, P22+, K1, K2)``."""
+    ph1 = p11 * x1 + p12 * x2  # P H
+    ph2 = p21 * x1 + p22 * x2
+    s = R + (x1 * ph1 + x2 * ph2)  # R + H^T P H
+    k1 = ph1 / s
+    k2 = ph2 / s
+    g = eta * e
+    w1n = np.maximum((1.0 - lam) * w1 + g * k1, 0.0)
+    w2n = np.maximum((1.0 - lam) * w2 + g * k2, 0.0)
+    hp1 = x1 * p11 + x2 * p21  # H^T P
+    hp2 = x1 * p12 + x2 * p22
+    return (w1n, w2n, p11 - k1 * hp1 + q11, p12 - k1 * hp2 + q12, p21 - k2 * hp1 + q21, p22 - k2 * hp2 + q22, k1, k2)
 
 
 def ekf_update(
@@ -53,14 +77,15 @@ def ekf_update(
     R = np.asarray(R, dtype=float)
     eta = np.asarray(eta, dtype=float)
     lam = np.asarray(lam, dtype=float)
-    PH = np.einsum("...ij,...j->...i", P, H)
-    innovation_var = R + np.einsum("...i,...i->...", H, PH)
-    K = PH / innovation_var[..., None]
-    w_next = (1.0 - lam)[..., None] * w + (eta * e)[..., None] * K
-    np.maximum(w_next, 0.0, out=w_next)
-    HtP = np.einsum("...j,...jk->...k", H, P)
-    P_next = P - K[..., :, None] * HtP[..., None, :] + Q
-    return w_next, P_next, K
+    Q = np.asarray(Q, dtype=float)
+    w1, w2, p11, p12, p21, p22, k1, k2 = ekf_components(
+        w[..., 0], w[..., 1], P[..., 0, 0], P[..., 0, 1], P[..., 1, 0], P[..., 1, 1], H[..., 0], H[..., 1], e,
+        R, eta, lam, Q[..., 0, 0], Q[..., 0, 1], Q[..., 1, 0], Q[..., 1, 1],
+    )
+    w_next = np.stack(np.broadcast_arrays(w1, w2), axis=-1)
+    p11, p12, p21, p22 = np.broadcast_arrays(p11, p12, p21, p22)
+    P_next = np.stack([np.stack([p11, p12], axis=-1), np.stack([p21, p22], axis=-1)], axis=-2)
+    return w_next, P_next, np.stack(np.broadcast_arrays(k1, k2), axis=-1)
 
 
 def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:

@@ -25,9 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from snpd.elementwise import clip
 from snpd.errors import ParameterError
 
-__all__ = ["TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "wheel_speeds", "body_velocity"]
+__all__ = [
+    "TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "firmware_command", "wheel_speeds", "body_velocity",
+    "wheel_components", "body_components", "lag_factors", "integrate_components", "wrap_heading",
+]
 
 
 @dataclass(frozen=True)
@@ -53,32 +57,92 @@ class TurtleBot3Params:
             raise ParameterError("robot.substeps", self.substeps, "must be an integer >= 1")
 
 
-def quantize(x: np.ndarray, resolution: float) -> np.ndarray:
+def quantize(x: Any, resolution: float) -> Any:
     """Round to the firmware's command resolution (no-op for resolution 0)."""
     if resolution == 0:
-        return np.asarray(x, dtype=float)
-    return np.round(np.asarray(x, dtype=float) / resolution) * resolution
+        return x
+    return np.round(x / resolution) * resolution
+
+
+def firmware_command(v: Any, w: Any, resolution: float, v_max: float, w_max: float) -> tuple[Any, Any]:
+    """What the firmware executes of a command: rounded to its resolution, then limited."""
+    return clip(quantize(v, resolution), -v_max, v_max), clip(quantize(w, resolution), -w_max, w_max)
+
+
+def wheel_components(v: Any, w: Any, radius: float, separation: float) -> tuple[Any, Any]:
+    """Wheel angular speeds (left, right) in rad/s for body velocities (v, w)."""
+    half = 0.5 * separation * w
+    return (v - half) / radius, (v + half) / radius
+
+
+def body_components(left: Any, right: Any, radius: float, separation: float, slip_l: Any, slip_r: Any) -> tuple[Any, Any]:
+    """Body (v, w) from wheel speeds; a wheel's slip in [0, 1] reduces its ground speed."""
+    gl = left * radius * (1.0 - slip_l)
+    gr = right * radius * (1.0 - slip_r)
+    return 0.5 * (gl + gr), (gr - gl) / separation
 
 
 def wheel_speeds(v: np.ndarray, w: np.ndarray, p: TurtleBot3Params) -> np.ndarray:
     """Wheel angular speeds ``(..., 2)`` = (left, right) in rad/s for body velocities (v, w)."""
-    half = 0.5 * p.wheel_separation * np.asarray(w, dtype=float)
-    return np.stack([(v - half) / p.wheel_radius, (v + half) / p.wheel_radius], axis=-1)
+    v, w = np.broadcast_arrays(np.asarray(v, dtype=float), np.asarray(w, dtype=float))
+    return np.stack(wheel_components(v, w, p.wheel_radius, p.wheel_separation), axis=-1)
 
 
 def body_velocity(wheel: np.ndarray, p: TurtleBot3Params, slip: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Body (v, w) from wheel speeds; ``slip`` in [0, 1] per wheel reduces each wheel's ground speed."""
-    ground = wheel * p.wheel_radius * (1.0 - np.asarray(slip, dtype=float))
-    return 0.5 * (ground[..., 0] + ground[..., 1]), (ground[..., 1] - ground[..., 0]) / p.wheel_separation
+    slip = np.asarray(slip, dtype=float)
+    sl, sr = (slip[..., 0], slip[..., 1]) if slip.ndim else (slip, slip)
+    return body_components(wheel[..., 0], wheel[..., 1], p.wheel_radius, p.wheel_separation, sl, sr)
 
 
 # 3-point Gauss-Legendre nodes and weights on [0, 1]: exact for polynomials up to degree 5
 _GL_NODES = 0.5 * (1.0 + np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)]))
 _GL_WEIGHTS = np.array([5.0, 8.0, 5.0]) / 18.0
+_N0, _N1, _N2 = (float(n) for n in _GL_NODES)
+_W0, _W1, _W2 = (float(w) for w in _GL_WEIGHTS)
+
+
+def lag_factors(tau: Any, h: float) -> tuple[np.ndarray, ...]:
+    """For a substep of ``h`` s and wheel time constants ``tau``: ``exp(-t/tau)`` and
+    ``tau (1 - exp(-t/tau))`` at the three quadrature nodes, then both at ``t = h`` (all zero for
+    no lag). Returns ``(E0, E1, E2, G0, G1, G2, e_end, g_end)``, each shaped like ``tau``."""
+    tau = np.asarray(tau, dtype=float)
+    lagged = tau > 0
+    safe = np.where(lagged, tau, 1.0)
+    out = []
+    for t in (h * _N0, h * _N1, h * _N2, h):
+        E = np.where(lagged, np.exp(-t / safe), 0.0)
+        out.append((E, np.where(lagged, safe * (1.0 - E), 0.0)))
+    (E0, G0), (E1, G1), (E2, G2), (e_end, g_end) = out
+    return E0, E1, E2, G0, G1, G2, e_end, g_end
+
+
+def integrate_components(
+    x: Any, y: Any, th: Any, v_t: Any, w_t: Any, dv: Any, dw: Any, lag: tuple[Any, ...], h: float
+) -> tuple[Any, Any, Any]:
+    """One substep of ``h`` s of the pose, with target body velocity ``(v_t, w_t)`` and the initial
+    gap ``(dv, dw)`` to it decaying as ``lag`` (:func:`lag_factors`): the heading in closed form,
+    ``x`` and ``y`` by 3-point Gauss-Legendre quadrature. The heading is not wrapped."""
+    E0, E1, E2, G0, G1, G2, e_end, g_end = lag
+    t0 = th + w_t * (h * _N0) + dw * G0
+    t1 = th + w_t * (h * _N1) + dw * G1
+    t2 = th + w_t * (h * _N2) + dw * G2
+    v0 = v_t + dv * E0
+    v1 = v_t + dv * E1
+    v2 = v_t + dv * E2
+    a0, a1, a2 = h * _W0, h * _W1, h * _W2
+    x_new = x + (a0 * (v0 * np.cos(t0)) + a1 * (v1 * np.cos(t1)) + a2 * (v2 * np.cos(t2)))
+    y_new = y + (a0 * (v0 * np.sin(t0)) + a1 * (v1 * np.sin(t1)) + a2 * (v2 * np.sin(t2)))
+    return x_new, y_new, th + w_t * h + dw * g_end
+
+
+def wrap_heading(th: Any) -> Any:
+    """The simulator's heading wrap to [-pi, pi)."""
+    return np.mod(th + np.pi, 2.0 * np.pi) - np.pi
 
 
 def _wrap(pose: np.ndarray) -> np.ndarray:
-    pose[..., 2] = np.mod(pose[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+    pose[..., 2] = wrap_heading(pose[..., 2])
     return pose
 
 
@@ -121,8 +185,7 @@ class TurtleBot3:
     def command(self, v, w) -> np.ndarray:
         """Set the velocity command as the firmware would: rounded to its resolution, then limited."""
         p = self.params
-        v = np.clip(quantize(v, p.command_resolution), -p.v_max, p.v_max)
-        w = np.clip(quantize(w, p.command_resolution), -p.w_max, p.w_max)
+        v, w = firmware_command(np.asarray(v, dtype=float), np.asarray(w, dtype=float), p.command_resolution, p.v_max, p.w_max)
         self.state.command = np.stack(np.broadcast_arrays(v, w), axis=-1)
         return self.state.command
 
@@ -137,48 +200,34 @@ class TurtleBot3:
         p = self.params
         st = self.state
         h = dt / p.substeps
-        target = wheel_speeds(st.command[..., 0], st.command[..., 1], p)
+        tl, tr = wheel_components(st.command[..., 0], st.command[..., 1], p.wheel_radius, p.wheel_separation)
         lag = self._lag_factors(h)
         if not self._odom_diverged and np.any(self.slip):
             self._odom_diverged = True  # from now on the encoders and the ground disagree
-        pose, odom, wheel = st.pose, st.odom, st.wheel
+        pose, odom = st.pose, st.odom
+        wl, wr = st.wheel[..., 0], st.wheel[..., 1]
         for _ in range(p.substeps):
-            gap = wheel - target
-            new_pose = self._integrate(pose, target, gap, self.slip, h, lag)
-            odom = self._integrate(odom, target, gap, 0.0, h, lag) if self._odom_diverged else new_pose
+            gl, gr = wl - tl, wr - tr
+            new_pose = self._integrate(pose, tl, tr, gl, gr, self.slip[..., 0], self.slip[..., 1], h, lag)
+            odom = self._integrate(odom, tl, tr, gl, gr, 0.0, 0.0, h, lag) if self._odom_diverged else new_pose
             pose = new_pose
-            wheel = target + gap * lag[2][..., None]
-        st.pose, st.odom, st.wheel = _wrap(pose), (_wrap(odom) if odom is not pose else pose.copy()), wheel
+            wl, wr = tl + gl * lag[6], tr + gr * lag[6]
+        _wrap(pose)
+        st.pose, st.odom = pose, (_wrap(odom) if odom is not pose else pose.copy())
+        st.wheel = np.stack(np.broadcast_arrays(wl, wr), axis=-1)
         return st
 
-    def _integrate(self, pose, target, gap, slip, h, lag) -> np.ndarray:
-        E, G, e_end, g_end = lag
-        v_t, w_t = body_velocity(target, self.params, slip)
-        dv, dw = body_velocity(gap, self.params, slip)  # body velocity is linear in the wheel speeds
-        t = h * _GL_NODES.reshape((3,) + (1,) * v_t.ndim)
-        theta = pose[..., 2] + w_t * t + dw * G
-        v = v_t + dv * E
-        vc, vs = v * np.cos(theta), v * np.sin(theta)
-        wq = h * _GL_WEIGHTS
-        out = np.empty(np.broadcast_shapes(pose.shape, v_t.shape + (3,)))
-        out[..., 0] = pose[..., 0] + (wq[0] * vc[0] + wq[1] * vc[1] + wq[2] * vc[2])
-        out[..., 1] = pose[..., 1] + (wq[0] * vs[0] + wq[1] * vs[1] + wq[2] * vs[2])
-        out[..., 2] = pose[..., 2] + w_t * h + dw * g_end
-        return out
+    def _integrate(self, pose, tl, tr, gl, gr, slip_l, slip_r, h, lag) -> np.ndarray:
+        p = self.params
+        v_t, w_t = body_components(tl, tr, p.wheel_radius, p.wheel_separation, slip_l, slip_r)
+        # body velocity is linear in the wheel speeds: the gap to the target decays the same way
+        dv, dw = body_components(gl, gr, p.wheel_radius, p.wheel_separation, slip_l, slip_r)
+        x, y, th = integrate_components(pose[..., 0], pose[..., 1], pose[..., 2], v_t, w_t, dv, dw, lag, h)
+        return np.stack(np.broadcast_arrays(x, y, th), axis=-1)
 
-    def _lag_factors(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For a substep of ``h`` s: ``exp(-t/tau)`` and ``tau (1 - exp(-t/tau))`` at the quadrature
-        nodes (leading axis) and at ``t = h`` (all zero for no lag)."""
+    def _lag_factors(self, h: float) -> tuple[np.ndarray, ...]:
         if self._factors is None or self._factors[0] != h:
-            tau = self._tau[..., 0]
-            lagged = tau > 0
-            safe = np.where(lagged, tau, 1.0)
-            t = h * _GL_NODES.reshape((3,) + (1,) * tau.ndim)
-            E = np.where(lagged, np.exp(-t / safe), 0.0)
-            G = np.where(lagged, safe * (1.0 - E), 0.0)
-            e_end = np.where(lagged, np.exp(-h / safe), 0.0)
-            g_end = np.where(lagged, safe * (1.0 - e_end), 0.0)
-            self._factors = (h, (E, G, e_end, g_end))
+            self._factors = (h, lag_factors(self._tau[..., 0], h))
         return self._factors[1]
 
     @property
