@@ -44,7 +44,8 @@ def test_paper_scenario_regularized_vs_unregularized():
     # the unregularized w1 keeps growing: at 50 s at least twice the regularized one, same neuron
     for axis in ("x", "y"):
         assert su["final_weights"][axis][0] > 2 * sr["final_weights"][axis][0]
-        assert su["final_weights"][axis][0] >= su["max_weights"][axis][0] - 1e-12  # still at its maximum
+        # still at its maximum (to 0.1 %: with lambda = 0 a noisy step can take back a hair of w1)
+        assert su["final_weights"][axis][0] >= 0.999 * su["max_weights"][axis][0]
 
 
 def test_unregularized_fails_where_regularized_does_not():

@@ -87,6 +87,22 @@ def test_functional_core_pieces():
     np.testing.assert_allclose(P, [[0.5, 0.0], [0.0, 1.0]])
 
 
+def test_n_weight_form_agrees_with_the_two_weight_components():
+    # the SNPID baseline's n-weight form of eqs (9)-(11) against the components every SNPD uses
+    from snpd.neuron import _ekf_update_n
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(50, 2, 2))
+    P = A @ np.swapaxes(A, -1, -2) + 0.1 * np.eye(2)
+    w, H, e = rng.uniform(0, 2, size=(50, 2)), rng.normal(size=(50, 2)), rng.normal(size=50)
+    lam, Q = rng.uniform(0, 0.01, size=50), 0.01 * np.eye(2)
+    two = ekf_update(w, P, H, e, 1e-3, 0.1, lam, Q)
+    n = _ekf_update_n(w, P, H, e, np.asarray(1e-3), np.asarray(0.1), lam, Q)
+    for a, b in zip(two, n):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
+    assert np.any(two[0] == 0.0)  # the clamp was exercised
+
+
 def test_reset_restores_initial_state():
     n = SNPD(**PAPER)
     for e in (0.3, 0.1, -0.2):

@@ -78,6 +78,8 @@ def ekf_update(
     eta = np.asarray(eta, dtype=float)
     lam = np.asarray(lam, dtype=float)
     Q = np.asarray(Q, dtype=float)
+    if w.shape[-1] != 2:
+        return _ekf_update_n(w, P, H, e, R, eta, lam, Q)
     w1, w2, p11, p12, p21, p22, k1, k2 = ekf_components(
         w[..., 0], w[..., 1], P[..., 0, 0], P[..., 0, 1], P[..., 1, 0], P[..., 1, 1], H[..., 0], H[..., 1], e,
         R, eta, lam, Q[..., 0, 0], Q[..., 0, 1], Q[..., 1, 0], Q[..., 1, 1],
@@ -86,6 +88,16 @@ def ekf_update(
     p11, p12, p21, p22 = np.broadcast_arrays(p11, p12, p21, p22)
     P_next = np.stack([np.stack([p11, p12], axis=-1), np.stack([p21, p22], axis=-1)], axis=-2)
     return w_next, P_next, np.stack(np.broadcast_arrays(k1, k2), axis=-1)
+
+
+def _ekf_update_n(w, P, H, e, R, eta, lam, Q):
+    """Eqs (9)-(11) for any number of weights (the SNPID baseline has three); a test checks it
+    against :func:`ekf_components` for two."""
+    PH = np.einsum("...ij,...j->...i", P, H)
+    K = PH / (R + np.einsum("...i,...i->...", H, PH))[..., None]
+    w_next = np.maximum((1.0 - lam)[..., None] * w + (eta * e)[..., None] * K, 0.0)
+    P_next = P - K[..., :, None] * np.einsum("...j,...jk->...k", H, P)[..., None, :] + Q
+    return w_next, P_next, K
 
 
 def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:

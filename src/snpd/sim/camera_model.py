@@ -29,8 +29,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
+from snpd.sim.noise import key_from, normal_pair, uniform
+from snpd.sim.turtlebot3 import wrap_heading
 
-__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses"]
+__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses", "noise_pairs", "pair_index", "kept_frame"]
 
 
 @dataclass(frozen=True)
@@ -59,64 +61,72 @@ class CameraModelParams:
         return 1.0 / self.rate
 
 
+def noise_pairs(n_robots: int) -> int:
+    """Normal pairs drawn per frame: three normals (x, y, theta) per robot."""
+    return (3 * n_robots + 1) // 2
+
+
+def pair_index(k: Any, n_pairs: Any, p: Any) -> Any:
+    """Stream index (:mod:`snpd.sim.noise`) of normal pair ``p`` of frame ``k``; pair ``n_pairs``
+    of a frame holds its drop draw. All uint64."""
+    return k * (n_pairs + np.uint64(1)) + p
+
+
+def kept_frame(key: Any, k: Any, n_pairs: Any, drop_probability: Any) -> Any:
+    """Whether frame ``k`` survives transport."""
+    return uniform(key, np.uint64(2) * pair_index(k, n_pairs, n_pairs)) >= drop_probability
+
+
 class BatchModelCamera:
     """The measurement model for a batch of independent runs, each with its own parameters and
-    random streams.
+    random stream.
 
     ``frame(true_poses)`` is called once per camera frame with the true poses ``(B, n_robots, 3)``
     at exposure time. It returns ``(poses, valid)``: per run, the measurement exposed
     ``latency_frames`` frames earlier with Gaussian noise, and whether that frame exists and was not
-    dropped (``valid`` has shape ``(B,)``). Each run draws its noise and its drops from two streams
-    spawned from its own generator, in blocks of frames, so a run's measurements do not depend on
-    the batch it is in.
+    dropped (``valid`` has shape ``(B,)``). A run's noise and drops are counter-based random numbers
+    (:mod:`snpd.sim.noise`) keyed by a number drawn from its own generator: frame ``k``'s draws are a
+    function of the key and ``k`` alone, so a run's measurements do not depend on the batch it is in.
     """
 
-    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator], chunk: int = 128) -> None:
+    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator]) -> None:
         if len(params) != len(rngs) or not params:
             raise ParameterError("rngs", len(rngs), f"need one generator per run ({len(params)} runs)")
         self.params = list(params)
-        self.chunk = int(chunk)
-        self._latency = np.array([p.latency_frames for p in params], dtype=int)
-        self._drop = np.array([p.drop_probability for p in params], dtype=float)
-        self._streams = [g.spawn(2) for g in rngs]
-        self._size = int(self._latency.max()) + 1
+        self.latency = np.array([p.latency_frames for p in params], dtype=np.int64)
+        self.drop_probability = np.array([p.drop_probability for p in params], dtype=float)
+        self.keys = np.array([key_from(g) for g in rngs], dtype=np.uint64)
+        self._size = int(self.latency.max()) + 1
         self._runs = np.arange(len(params))
         self._k = 0
         self._sigma: np.ndarray | None = None
-        self._z: np.ndarray | None = None
 
-    def _sigmas(self, n_robots: int) -> np.ndarray:
+    def sigmas(self, n_robots: int) -> np.ndarray:
+        """Per-run noise standard deviations ``(B, n_robots, 3)``."""
         sigma = np.empty((len(self.params), n_robots, 3))
         for b, p in enumerate(self.params):
             sigma[b, :, 0] = sigma[b, :, 1] = np.broadcast_to(np.asarray(p.noise_xy, dtype=float), (n_robots,))
             sigma[b, :, 2] = np.broadcast_to(np.asarray(p.noise_theta, dtype=float), (n_robots,))
         return sigma
 
-    def _refill(self, n_robots: int) -> None:
-        # each run's block is drawn straight into its contiguous slice (no per-run temporaries)
-        if self._z is None or self._z.shape[2] != n_robots:
-            self._z = np.empty((len(self.params), self.chunk, n_robots, 3))
-            self._u = np.empty((len(self.params), self.chunk))
-        for b, (noise, drops) in enumerate(self._streams):
-            noise.standard_normal(out=self._z[b])
-            drops.random(out=self._u[b])
-
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         true_poses = np.asarray(true_poses, dtype=float)
-        n_robots = true_poses.shape[-2]
-        k, i = self._k, self._k % self.chunk
+        B, n_robots = true_poses.shape[0], true_poses.shape[-2]
+        k = self._k
         if self._sigma is None:
-            self._sigma = self._sigmas(n_robots)
+            self._sigma = self.sigmas(n_robots)
             self._noisy = np.full((self._size,) + true_poses.shape, np.nan)
             self._kept = np.zeros((self._size, len(self.params)), dtype=bool)
-        if i == 0:
-            self._refill(n_robots)
-        noisy = true_poses + self._sigma * self._z[:, i]
-        noisy[..., 2] = np.mod(noisy[..., 2] + np.pi, 2.0 * np.pi) - np.pi
+        n_pairs = np.uint64(noise_pairs(n_robots))
+        key, kk = self.keys[:, None], np.full(1, k, dtype=np.uint64)  # arrays: numpy wraps them silently
+        z0, z1 = normal_pair(key, pair_index(kk, n_pairs, np.arange(n_pairs, dtype=np.uint64)))
+        z = np.stack([z0, z1], axis=-1).reshape(B, -1)[:, :3 * n_robots].reshape(B, n_robots, 3)
+        noisy = true_poses + self._sigma * z
+        noisy[..., 2] = wrap_heading(noisy[..., 2])
         self._noisy[k % self._size] = noisy
-        self._kept[k % self._size] = self._u[:, i] >= self._drop
-        slot = (k - self._latency) % self._size
-        valid = (k >= self._latency) & self._kept[slot, self._runs]
+        self._kept[k % self._size] = kept_frame(self.keys, kk, n_pairs, self.drop_probability)
+        slot = (k - self.latency) % self._size
+        valid = (k >= self.latency) & self._kept[slot, self._runs]
         meas = np.where(valid[:, None, None], self._noisy[slot, self._runs], np.nan)
         self._k += 1
         return meas, valid
