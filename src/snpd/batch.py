@@ -7,10 +7,18 @@ neuron parameter (R, eta, lambda, P0, Q, w0), the camera's noise, latency and dr
 the wheel lag, and the follower's start. The arithmetic is the same as a single run's — the same
 neuron, kinematics and robot functions on arrays — and so are the random streams, so a batch
 member reproduces the single run with its seed (the tests check it to the last bit).
+
+Two engines run a group: ``"numpy"`` (:func:`snpd.sim.loop.simulate` on arrays) and ``"compiled"``
+(:func:`snpd.sim.compiled.simulate_compiled`: the same functions compiled with numba and fused per
+run, on every core; ``pip install 'snpd[fast]'``). They give the same metrics (tested to the last bit
+on this machine). ``"auto"`` takes the compiled engine when numba is installed and the work is
+large enough to pay for compiling (once per machine: the kernels are cached on disk), and
+numpy otherwise.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import fields
 from typing import Any, Sequence
 
@@ -24,7 +32,11 @@ from snpd.sim.camera_model import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
 
-__all__ = ["run_batch", "simulate_group", "group_key"]
+__all__ = ["run_batch", "simulate_group", "group_key", "resolve_engine", "ENGINES"]
+
+ENGINES = ("auto", "compiled", "numpy")
+# "auto" compiles for at least this many control steps (about 5 s of the numpy engine)
+AUTO_MIN_STEPS = 3_000_000
 
 
 _PER_RUN = {
@@ -35,17 +47,43 @@ _PER_RUN = {
 }
 
 
+@functools.cache
+def _kept(cls: type, section: str) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(cls) if f.name not in _PER_RUN[section])
+
+
 def group_key(s: Scenario) -> str:
     """Scenarios with equal keys can share one lockstep batch: everything but the per-run fields."""
     parts = []
-    for f in fields(s):
-        if f.name in _PER_RUN[""]:
-            continue
-        value = getattr(s, f.name)
-        if f.name in _PER_RUN:
-            value = tuple((g.name, getattr(value, g.name)) for g in fields(value) if g.name not in _PER_RUN[f.name])
-        parts.append((f.name, value))
+    for name in _kept(type(s), ""):
+        value = getattr(s, name)
+        if name in _PER_RUN:
+            value = tuple(getattr(value, g) for g in _kept(type(value), name))
+        parts.append(value)
     return repr(parts)
+
+
+def _compiled_module():
+    try:
+        from snpd.sim import compiled
+    except ImportError:  # numba is an optional extra
+        return None
+    return compiled
+
+
+def resolve_engine(engine: str, steps: int = 0) -> str:
+    """The engine ``engine`` stands for, for ``steps`` control steps of work: "compiled" or "numpy".
+    Raises :class:`ParameterError` for an unknown engine or "compiled" without numba."""
+    if engine not in ENGINES:
+        raise ParameterError("engine", engine, f"must be one of {', '.join(ENGINES)}")
+    if engine == "numpy":
+        return engine
+    available = _compiled_module() is not None
+    if engine == "compiled":
+        if not available:
+            raise ParameterError("engine", engine, "needs numba (pip install 'snpd[fast]')")
+        return engine
+    return "compiled" if available and steps >= AUTO_MIN_STEPS else "numpy"
 
 
 def _neurons(params: Sequence[NeuronParams]) -> SNPD:
@@ -55,14 +93,26 @@ def _neurons(params: Sequence[NeuronParams]) -> SNPD:
                 P0=col("P0")[:, None], Q=col("Q")[:, None], w0=col("w0")[:, None])
 
 
-def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics") -> dict[str, np.ndarray]:
-    """Simulate scenarios of one group (equal :func:`group_key`) in lockstep; series have axes (time, run, ...)."""
+def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engine: str = "auto") -> dict[str, np.ndarray]:
+    """Simulate scenarios of one group (equal :func:`group_key`) in lockstep; series have axes
+    (time, run, ...). The compiled engine records metrics only."""
     keys = {group_key(s) for s in scenarios}
     if len(keys) != 1:
         raise ParameterError("scenarios", len(keys), "must share everything but per-run parameters (one group)")
+    return _simulate(scenarios, record, engine)
+
+
+def _steps(scenarios: Sequence[Scenario]) -> int:
+    return sum(int(round(s.duration * s.camera.rate)) for s in scenarios)
+
+
+def _simulate(scenarios: Sequence[Scenario], record: str, engine: str) -> dict[str, np.ndarray]:
     s0 = scenarios[0]
     if s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
+    engine = resolve_engine(engine, _steps(scenarios))
+    if engine == "compiled" and (record != "metrics" or s0.controller.leader_velocity != "commanded"):
+        engine = "numpy"  # what the compiled engine does not do
     path = make_path(s0.path)
     form = formation_of(s0)
     rel0 = np.stack([follower_starts(s, form) for s in scenarios])
@@ -74,9 +124,12 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics") -> di
     )
     camera = BatchModelCamera([s.camera for s in scenarios], [np.random.default_rng(s.seed) for s in scenarios])
     tau = np.array([s.robot.wheel_time_constant for s in scenarios])
-    return simulate(path, follower0, controller, camera, s0.duration, s0.camera.rate, s0.robot,
-                    wheel_time_constant=tau, record=record, parents=form.parents, references=schedule_of(s0, form).at,
-                    slip=slip_schedule(s0.disturbances, form.n + 1))
+    args = (path, follower0, controller, camera, s0.duration, s0.camera.rate, s0.robot)
+    shared = dict(wheel_time_constant=tau, parents=form.parents, references=schedule_of(s0, form).at,
+                  slip=slip_schedule(s0.disturbances, form.n + 1))
+    if engine == "compiled":
+        return _compiled_module().simulate_compiled(*args, **shared)
+    return simulate(*args, record=record, **shared)
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
@@ -91,9 +144,9 @@ def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> 
     return out
 
 
-def run_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000) -> list[dict[str, Any]]:
+def run_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000, engine: str = "auto") -> list[dict[str, Any]]:
     """Summaries of many runs, in the order given. Model-camera scenarios run in lockstep groups of
-    at most ``max_batch`` runs; rendered-camera scenarios run one by one."""
+    at most ``max_batch`` runs on ``engine``; rendered-camera scenarios run one by one."""
     results: list[dict[str, Any] | None] = [None] * len(scenarios)
     groups: dict[str, list[int]] = {}
     for i, s in enumerate(scenarios):
@@ -101,10 +154,12 @@ def run_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000) -> list[di
             results[i] = summarize(run_scenario(s), s)
         else:
             groups.setdefault(group_key(s), []).append(i)
+    # one decision for all the work, so that "auto" does not switch engines between groups
+    engine = resolve_engine(engine, _steps([scenarios[i] for idx in groups.values() for i in idx]))
     for idx in groups.values():
         for start in range(0, len(idx), max_batch):
             chunk = idx[start:start + max_batch]
             members = [scenarios[i] for i in chunk]
-            for i, summary in zip(chunk, _summaries(simulate_group(members), members)):
+            for i, summary in zip(chunk, _summaries(_simulate(members, "metrics", engine), members)):
                 results[i] = summary
     return results  # type: ignore[return-value]

@@ -1,10 +1,11 @@
-"""Two helpers that let the math be written once for numpy arrays and for compiled scalar code.
+"""Helpers that let the math be written once for numpy arrays and for compiled scalar code.
 
 The neuron, kinematics, robot and camera functions that the batch simulator needs have an
 elementwise form: they take and return components (``x, y, theta`` rather than a ``(..., 3)`` array)
-and use only arithmetic, numpy ufuncs and the two helpers below. numpy evaluates them on arrays;
+and use only arithmetic, numpy ufuncs and the helpers below. numpy evaluates them on arrays;
 :mod:`snpd.sim.compiled` compiles the very same functions with numba for scalars, where it gives these
-two helpers scalar implementations (numba has no scalar ``np.clip`` and its ``np.where`` allocates).
+helpers scalar implementations (numba has no scalar ``np.clip``, its ``np.where`` allocates, and a
+scalar ``np.mod`` costs a libm ``fmod`` where a comparison or two gives the same bits).
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["select", "clip"]
+__all__ = ["select", "clip", "mod_2pi"]
+
+TWO_PI = 2.0 * np.pi
 
 
 def select(condition: Any, a: Any, b: Any) -> Any:
@@ -24,3 +27,8 @@ def select(condition: Any, a: Any, b: Any) -> Any:
 def clip(x: Any, lo: Any, hi: Any) -> Any:
     """``min(max(x, lo), hi)``; NaN stays NaN (as ``np.clip``)."""
     return np.minimum(np.maximum(x, lo), hi)
+
+
+def mod_2pi(x: Any) -> Any:
+    """``np.mod(x, 2 pi)``: in [0, 2 pi), the sign of the divisor."""
+    return np.mod(x, TWO_PI)

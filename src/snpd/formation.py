@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from snpd.elementwise import clip, select
+from snpd.elementwise import clip, mod_2pi, select
 from snpd.errors import NonFiniteInputError, ParameterError
 from snpd.neuron import SNPD, validate_neuron_params
 
@@ -20,6 +20,7 @@ __all__ = [
     "wrap",
     "wrap_angle",
     "relative_components",
+    "rotated_components",
     "offset_components",
     "command_components",
     "saturate_components",
@@ -40,7 +41,7 @@ __all__ = [
 
 def wrap(a: Any) -> Any:
     """Wrap angles to (-pi, pi], on components (arrays or, compiled, scalars)."""
-    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    w = mod_2pi(a + np.pi) - np.pi
     return select(w == -np.pi, np.pi, w)
 
 
@@ -51,9 +52,13 @@ def wrap_angle(a: Any) -> np.ndarray:
 
 def relative_components(lx: Any, ly: Any, lt: Any, fx: Any, fy: Any, ft: Any) -> tuple[Any, Any, Any]:
     """Eq (1) on components: ``(x_ij, y_ij, theta_ij)`` from the leader's and the follower's poses."""
+    return rotated_components(np.cos(lt), np.sin(lt), lx, ly, lt, fx, fy, ft)
+
+
+def rotated_components(c: Any, s: Any, lx: Any, ly: Any, lt: Any, fx: Any, fy: Any, ft: Any) -> tuple[Any, Any, Any]:
+    """Eq (1) with the leader's ``cos(theta_i)``, ``sin(theta_i)`` given (computed once when shared)."""
     dx = fx - lx
     dy = fy - ly
-    c, s = np.cos(lt), np.sin(lt)
     return c * dx + s * dy, -s * dx + c * dy, wrap(ft - lt)
 
 

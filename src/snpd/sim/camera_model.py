@@ -29,10 +29,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.sim.noise import key_from, normal_pair, uniform
+from snpd.sim.noise import key_from, normal, uniform
 from snpd.sim.turtlebot3 import wrap_heading
 
-__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses", "noise_pairs", "pair_index", "kept_frame"]
+__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses", "draws_per_frame", "draw_index", "kept_frame"]
 
 
 @dataclass(frozen=True)
@@ -61,20 +61,19 @@ class CameraModelParams:
         return 1.0 / self.rate
 
 
-def noise_pairs(n_robots: int) -> int:
-    """Normal pairs drawn per frame: three normals (x, y, theta) per robot."""
-    return (3 * n_robots + 1) // 2
+def draws_per_frame(n_robots: int) -> int:
+    """Random numbers a frame uses: a normal for each robot's x, y and theta, then the drop draw."""
+    return 3 * n_robots + 1
 
 
-def pair_index(k: Any, n_pairs: Any, p: Any) -> Any:
-    """Stream index (:mod:`snpd.sim.noise`) of normal pair ``p`` of frame ``k``; pair ``n_pairs``
-    of a frame holds its drop draw. All uint64."""
-    return k * (n_pairs + np.uint64(1)) + p
+def draw_index(k: Any, per_frame: Any, m: Any) -> Any:
+    """Stream index (:mod:`snpd.sim.noise`) of draw ``m`` of frame ``k``. All uint64."""
+    return k * per_frame + m
 
 
-def kept_frame(key: Any, k: Any, n_pairs: Any, drop_probability: Any) -> Any:
-    """Whether frame ``k`` survives transport."""
-    return uniform(key, np.uint64(2) * pair_index(k, n_pairs, n_pairs)) >= drop_probability
+def kept_frame(key: Any, k: Any, per_frame: Any, drop_probability: Any) -> Any:
+    """Whether frame ``k`` survives transport (its last draw)."""
+    return uniform(key, draw_index(k, per_frame, per_frame - np.uint64(1))) >= drop_probability
 
 
 class BatchModelCamera:
@@ -103,10 +102,15 @@ class BatchModelCamera:
 
     def sigmas(self, n_robots: int) -> np.ndarray:
         """Per-run noise standard deviations ``(B, n_robots, 3)``."""
+        rows: dict[tuple[Any, Any], np.ndarray] = {}  # runs of a sweep share a few noise settings
         sigma = np.empty((len(self.params), n_robots, 3))
         for b, p in enumerate(self.params):
-            sigma[b, :, 0] = sigma[b, :, 1] = np.broadcast_to(np.asarray(p.noise_xy, dtype=float), (n_robots,))
-            sigma[b, :, 2] = np.broadcast_to(np.asarray(p.noise_theta, dtype=float), (n_robots,))
+            key = (repr(p.noise_xy), repr(p.noise_theta))
+            if key not in rows:
+                row = rows[key] = np.empty((n_robots, 3))
+                row[:, 0] = row[:, 1] = np.broadcast_to(np.asarray(p.noise_xy, dtype=float), (n_robots,))
+                row[:, 2] = np.broadcast_to(np.asarray(p.noise_theta, dtype=float), (n_robots,))
+            sigma[b] = rows[key]
         return sigma
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -117,14 +121,14 @@ class BatchModelCamera:
             self._sigma = self.sigmas(n_robots)
             self._noisy = np.full((self._size,) + true_poses.shape, np.nan)
             self._kept = np.zeros((self._size, len(self.params)), dtype=bool)
-        n_pairs = np.uint64(noise_pairs(n_robots))
-        key, kk = self.keys[:, None], np.full(1, k, dtype=np.uint64)  # arrays: numpy wraps them silently
-        z0, z1 = normal_pair(key, pair_index(kk, n_pairs, np.arange(n_pairs, dtype=np.uint64)))
-        z = np.stack([z0, z1], axis=-1).reshape(B, -1)[:, :3 * n_robots].reshape(B, n_robots, 3)
+        per_frame = np.uint64(draws_per_frame(n_robots))
+        kk = np.full(1, k, dtype=np.uint64)  # arrays: numpy wraps them silently
+        m = np.arange(3 * n_robots, dtype=np.uint64)
+        z = normal(self.keys[:, None], draw_index(kk, per_frame, m)).reshape(B, n_robots, 3)
         noisy = true_poses + self._sigma * z
         noisy[..., 2] = wrap_heading(noisy[..., 2])
         self._noisy[k % self._size] = noisy
-        self._kept[k % self._size] = kept_frame(self.keys, kk, n_pairs, self.drop_probability)
+        self._kept[k % self._size] = kept_frame(self.keys, kk, per_frame, self.drop_probability)
         slot = (k - self.latency) % self._size
         valid = (k >= self.latency) & self._kept[slot, self._runs]
         meas = np.where(valid[:, None, None], self._noisy[slot, self._runs], np.nan)

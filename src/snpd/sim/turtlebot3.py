@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from snpd.elementwise import clip
+from snpd.elementwise import clip, mod_2pi
 from snpd.errors import ParameterError
 
 __all__ = [
@@ -138,7 +138,7 @@ def integrate_components(
 
 def wrap_heading(th: Any) -> Any:
     """The simulator's heading wrap to [-pi, pi)."""
-    return np.mod(th + np.pi, 2.0 * np.pi) - np.pi
+    return mod_2pi(th + np.pi) - np.pi
 
 
 def _wrap(pose: np.ndarray) -> np.ndarray:

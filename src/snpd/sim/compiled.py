@@ -1,0 +1,345 @@
+"""The lockstep batch simulator, compiled: :func:`snpd.sim.loop.simulate` fused per run with numba.
+
+Not a second implementation of the math: the kernel below calls the component functions of
+:mod:`snpd.neuron` (eqs 8-11), :mod:`snpd.formation` (eqs 1, 2, 4, saturation),
+:mod:`snpd.sim.turtlebot3` (firmware, wheels, exact lag, quadrature) and :mod:`snpd.sim.camera_model`
+/ :mod:`snpd.sim.noise` (noise, drops), which numba compiles for scalars (``register_jitable``).
+What is written here is only the loop: the order of a control step of :func:`~snpd.sim.loop.simulate`
+(camera, leader command, controller on a delivered frame, hold, metrics, robots), for one run at a
+time, every run on its own thread-pool slot, with no array temporaries. The tests check that it gives
+the numpy loop's metrics to floating-point round-off.
+
+The lead robot's path commands are the same in every run, so its trajectory is computed once per
+distinct wheel lag and shared. Supports what :func:`snpd.batch.simulate_group`
+needs: ``record="metrics"``, the model camera, the commanded leader velocity, formations with any
+parents, reference schedules and wheel slip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+import numba
+import numpy as np
+from numba import types
+from numba.extending import overload, register_jitable
+
+from snpd import elementwise, formation, neuron
+from snpd.formation import (
+    FormationController, command_components, offset_components, relative_components, rotated_components, saturate_components,
+)
+from snpd.neuron import ekf_components, pd_output
+from snpd.sim import camera_model, noise, turtlebot3
+from snpd.sim.camera_model import BatchModelCamera, draw_index, draws_per_frame, kept_frame
+from snpd.sim.noise import normal
+from snpd.sim.paths import LeaderPath
+from snpd.sim.turtlebot3 import (
+    TurtleBot3Params, body_components, firmware_command, integrate_components, lag_factors,
+    wheel_components, wrap_heading,
+)
+
+__all__ = ["simulate_compiled", "set_threads", "cache_dir"]
+
+
+@overload(elementwise.select)
+def _select_scalar(condition, a, b):
+    if isinstance(condition, types.Boolean) and isinstance(a, types.Number) and isinstance(b, types.Number):
+        return lambda condition, a, b: a if condition else b
+    return None
+
+
+@overload(elementwise.mod_2pi)
+def _mod_2pi_scalar(x):
+    if not isinstance(x, types.Float):
+        return None
+    two_pi = elementwise.TWO_PI
+
+    def impl(x):
+        # fmod is exact, so where it needs no reduction or one subtraction of 2 pi (Sterbenz) the
+        # result is x itself or one rounded addition: the same bits as np.mod, without the libm call
+        if 0.0 < x < two_pi:
+            return x
+        if -two_pi < x < 0.0:
+            return x + two_pi
+        if two_pi < x < 2.0 * two_pi:
+            return x - two_pi
+        return np.mod(x, two_pi)
+    return impl
+
+
+@overload(noise.normal_quantile)
+def _normal_quantile_scalar(u):
+    if not isinstance(u, types.Float):
+        return None
+    edge = 0.5 - noise.P_LOW
+
+    def impl(u):  # the branch taken, rather than both evaluated (95 % of draws skip the log)
+        return noise.quantile_central(u) if abs(u - 0.5) <= edge else noise.quantile_tail(u)
+    return impl
+
+
+for _fn in (
+    elementwise.clip, neuron.pd_output, neuron.ekf_components, formation.wrap, formation.relative_components, formation.rotated_components,
+    formation.offset_components, formation.command_components, formation.saturate_components,
+    turtlebot3.quantize, turtlebot3.firmware_command, turtlebot3.wheel_components, turtlebot3.body_components,
+    turtlebot3.integrate_components, turtlebot3.wrap_heading, noise.mix64, noise.uniform, noise.quantile_central, noise.quantile_tail, noise.normal,
+    camera_model.draws_per_frame, camera_model.draw_index, camera_model.kept_frame,
+):
+    register_jitable(_fn)
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are kept between processes: ``$SNPD_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/snpd`` (``~/.cache/snpd``), in a folder named after a digest of numba's version
+    and of every source file the kernels are compiled from. numba itself only watches the file of
+    the jitted function; the digest makes a change to any of the math a new folder, never a stale
+    kernel."""
+    base = os.environ.get("SNPD_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "snpd")
+    digest = hashlib.sha256(numba.__version__.encode())
+    for module in (elementwise, neuron, formation, turtlebot3, noise, camera_model, sys.modules[__name__]):
+        digest.update(Path(module.__file__).read_bytes())
+    return Path(base) / f"numba-{digest.hexdigest()[:16]}"
+
+
+def _cached_jit(**options: Any) -> Callable[[Callable], Any]:
+    def decorate(fn: Callable) -> Any:
+        saved = numba.config.CACHE_DIR
+        numba.config.CACHE_DIR = str(cache_dir())  # read when the dispatcher sets up its cache
+        try:
+            return numba.njit(cache=True, error_model="numpy", **options)(fn)
+        finally:
+            numba.config.CACHE_DIR = saved
+    return decorate
+
+
+def set_threads(n: int) -> None:
+    """Threads the compiled kernel uses (default: one per core)."""
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _neuron_step(s, prm, e):
+    """One SNPD step (as :meth:`snpd.neuron.SNPD.step`) on its state ``s`` = w1, w2, P11, P12, P21,
+    P22, e(k-1), started and its parameters ``prm`` = (state at start), R, eta, lam, Q; returns u(k)."""
+    e_prev = s[6] if s[7] != 0.0 else e  # no derivative kick on the first step
+    x2 = e - e_prev
+    u = pd_output(s[0], s[1], e, x2)
+    w1, w2, p11, p12, p21, p22, _, _ = ekf_components(
+        s[0], s[1], s[2], s[3], s[4], s[5], e, x2, e, prm[6], prm[7], prm[8], prm[9], prm[10], prm[11], prm[12])
+    s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7] = w1, w2, p11, p12, p21, p22, e, 1.0
+    return u
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _advance(x, y, th, wl, wr, cmd_v, cmd_w, sl, sr, L, h, substeps, radius, separation):
+    """:meth:`snpd.sim.turtlebot3.TurtleBot3.advance` of one robot, without the odometry."""
+    tl, tr = wheel_components(cmd_v, cmd_w, radius, separation)
+    e_end = L[6]
+    for _ in range(substeps):
+        gl, gr = wl - tl, wr - tr
+        v_t, w_t = body_components(tl, tr, radius, separation, sl, sr)
+        dv, dw = body_components(gl, gr, radius, separation, sl, sr)
+        x, y, th = integrate_components(x, y, th, v_t, w_t, dv, dw, L, h)
+        wl, wr = tl + gl * e_end, tr + gr * e_end
+    return x, y, wrap_heading(th), wl, wr
+
+
+@_cached_jit()
+def _leader_tracks(lead0, path_cmd, slip, lags, h, substeps, radius, separation, resolution, v_max, w_max):
+    """The lead robot's poses at every step, and their cos and sin, once per distinct wheel lag."""
+    n, U = path_cmd.shape[0], lags.shape[0]
+    track = np.empty((n, U, 3))
+    cs = np.empty((n, U, 2))
+    for u in range(U):
+        L = (lags[u, 0], lags[u, 1], lags[u, 2], lags[u, 3], lags[u, 4], lags[u, 5], lags[u, 6], lags[u, 7])
+        x, y, th, wl, wr = lead0[0], lead0[1], lead0[2], 0.0, 0.0
+        for k in range(n):
+            track[k, u, 0], track[k, u, 1], track[k, u, 2] = x, y, th
+            cs[k, u, 0], cs[k, u, 1] = np.cos(th), np.sin(th)
+            cmd_v, cmd_w = firmware_command(path_cmd[k, 0], path_cmd[k, 1], resolution, v_max, w_max)
+            x, y, th, wl, wr = _advance(x, y, th, wl, wr, cmd_v, cmd_w, slip[k, 0, 0], slip[k, 0, 1], L, h, substeps,
+                                        radius, separation)
+    return track, cs
+
+
+@_cached_jit(parallel=True)
+def _kernel(
+    leader_track, leader_cs, leader_of_run, path_cmd, refs, slip, parents, fol0, lag, h, substeps,
+    radius, separation, resolution, robot_v_max, robot_w_max, d, v_max, w_max,
+    nx, ny, keys, sigma, latency, drop,
+    valid_out, sat_out, err_out, mind_out, w_final, w_max_out,
+):
+    n_steps = path_cmd.shape[0]
+    B, F = fol0.shape[0], fol0.shape[1]
+    n_robots = F + 1
+    per_frame = np.uint64(draws_per_frame(n_robots))
+    for b in numba.prange(B):
+        lt = leader_of_run[b]
+        L = (lag[b, 0], lag[b, 1], lag[b, 2], lag[b, 3], lag[b, 4], lag[b, 5], lag[b, 6], lag[b, 7])
+        key = keys[b]
+        size = latency[b] + 1
+        slot = 0  # k % size, kept without a division
+        ring = np.empty((size, n_robots, 3))
+        kept = np.zeros(size, dtype=np.bool_)
+        z = np.empty(3 * n_robots)
+        pose = fol0[b].copy()
+        wheel = np.zeros((F, 2))
+        cmd = np.zeros((F, 2))
+        hold = np.zeros((F, 2))
+        held = np.zeros((F, 2))
+        sat = np.zeros(F, dtype=np.bool_)
+        # per follower and axis (0: x, 1: y): w1, w2, P11, P12, P21, P22, e(k-1), started
+        st = np.empty((F, 2, 8))
+        wmx = np.zeros((F, 2, 2))
+        for j in range(F):
+            for a in range(2):
+                src = nx if a == 0 else ny
+                for i in range(6):  # w, P: the neurons' current (initial) state
+                    st[j, a, i] = src[b, j, i]
+                st[j, a, 6] = 0.0
+                st[j, a, 7] = 0.0
+        for k in range(n_steps):
+            # 1. the camera exposes the true poses at t_k and delivers the frame exposed latency frames ago
+            kk = np.uint64(k)
+            for m in range(3 * n_robots):
+                z[m] = normal(key, draw_index(kk, per_frame, np.uint64(m)))
+            for r in range(n_robots):
+                for c in range(3):
+                    true_rc = leader_track[k, lt, c] if r == 0 else pose[r - 1, c]
+                    ring[slot, r, c] = true_rc + sigma[b, r, c] * z[3 * r + c]
+                ring[slot, r, 2] = wrap_heading(ring[slot, r, 2])
+            kept[slot] = kept_frame(key, kk, per_frame, drop[b])
+            read = slot + 1 if slot + 1 < size else 0  # the frame exposed latency = size - 1 frames ago
+            valid = k >= latency[b] and kept[read]
+            # 2.-3. on a delivered frame, the controller; every robot otherwise keeps its command
+            if valid:
+                for j in range(F):
+                    held[j, 0], held[j, 1] = hold[j, 0], hold[j, 1]
+                for j in range(F):
+                    q = parents[j]
+                    xr, yr, tr = relative_components(ring[read, q, 0], ring[read, q, 1], ring[read, q, 2],
+                                                     ring[read, j + 1, 0], ring[read, j + 1, 1], ring[read, j + 1, 2])
+                    xh, yh = offset_components(xr, yr, tr, d)
+                    u_x = _neuron_step(st[j, 0], nx[b, j], refs[k, j, 0] - xh)
+                    u_y = _neuron_step(st[j, 1], ny[b, j], refs[k, j, 1] - yh)
+                    if q == 0:
+                        lv, lw = path_cmd[k, 0], path_cmd[k, 1]
+                    else:
+                        lv, lw = held[q - 1, 0], held[q - 1, 1]
+                    v_raw, w_raw = command_components(u_x, u_y, xr, yr, tr, lv, lw, d)
+                    v, w, clipped = saturate_components(v_raw, w_raw, v_max, w_max)
+                    hold[j, 0], hold[j, 1], sat[j] = v, w, clipped
+                    cmd[j, 0], cmd[j, 1] = firmware_command(v, w, resolution, robot_v_max, robot_w_max)
+            # metrics of the true poses (before the robots move, as the numpy loop records them)
+            valid_out[b, k] = valid
+            lx, ly, lth = leader_track[k, lt, 0], leader_track[k, lt, 1], leader_track[k, lt, 2]
+            for j in range(F):
+                sat_out[b, k, j] = sat[j]
+                q = parents[j]
+                if q == 0:  # the shared leader's cos and sin, computed once per step
+                    xr, yr, tr = rotated_components(leader_cs[k, lt, 0], leader_cs[k, lt, 1], lx, ly, lth,
+                                                    pose[j, 0], pose[j, 1], pose[j, 2])
+                else:
+                    xr, yr, tr = relative_components(pose[q - 1, 0], pose[q - 1, 1], pose[q - 1, 2],
+                                                     pose[j, 0], pose[j, 1], pose[j, 2])
+                xh, yh = offset_components(xr, yr, tr, d)
+                err_out[b, k, j] = np.hypot(refs[k, j, 0] - xh, refs[k, j, 1] - yh)
+                for a in range(2):
+                    for i in range(2):
+                        wmx[j, a, i] = np.maximum(wmx[j, a, i], st[j, a, i])
+            closest = np.inf
+            for r1 in range(n_robots):
+                for r2 in range(r1 + 1, n_robots):
+                    ax, ay = (lx, ly) if r1 == 0 else (pose[r1 - 1, 0], pose[r1 - 1, 1])
+                    closest = min(closest, np.hypot(ax - pose[r2 - 1, 0], ay - pose[r2 - 1, 1]))
+            mind_out[b, k] = closest
+            # 4. the followers move for one frame period with their commands held
+            for j in range(F):
+                pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1] = _advance(
+                    pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1], cmd[j, 0], cmd[j, 1],
+                    slip[k, j + 1, 0], slip[k, j + 1, 1], L, h, substeps, radius, separation)
+            slot = read
+        for j in range(F):
+            for a in range(2):
+                for i in range(2):
+                    w_final[a, b, j, i] = st[j, a, i]
+                    w_max_out[a, b, j, i] = wmx[j, a, i]
+
+
+def _neuron_table(n: Any, B: int, F: int) -> np.ndarray:
+    """Per run and follower: w1, w2, P (4), R, eta, lam, Q (4) of a (batch of) SNPD."""
+    if n.k != 0:
+        raise ValueError("the compiled simulator needs fresh neurons (reset the controller first)")
+    cols = [np.broadcast_to(n.w, (B, F, 2)), np.broadcast_to(n.P, (B, F, 2, 2)).reshape(B, F, 4)]
+    cols += [np.broadcast_to(x, (B, F))[..., None] for x in (n.R, n.eta, n.lam)]
+    cols.append(np.broadcast_to(n.Q, (B, F, 2, 2)).reshape(B, F, 4))
+    return np.ascontiguousarray(np.concatenate(cols, axis=-1))
+
+
+def simulate_compiled(
+    path: LeaderPath,
+    follower_initial: Any,
+    controller: FormationController,
+    camera: BatchModelCamera,
+    duration: float,
+    rate: float,
+    robot: TurtleBot3Params | None = None,
+    wheel_time_constant: Any = None,
+    leader_initial: Any = None,
+    parents: Any = None,
+    references: Callable[[float], np.ndarray] | None = None,
+    slip: Callable[[float], np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
+    """:func:`snpd.sim.loop.simulate` with ``record="metrics"``, compiled; same arguments, same output
+    (series with time first, then the run axis; views of run-major arrays)."""
+    if controller.params.leader_velocity != "commanded":
+        raise ValueError("the compiled simulator supports the commanded leader velocity only")
+    if not isinstance(camera, BatchModelCamera):
+        raise ValueError("the compiled simulator needs the model camera (BatchModelCamera)")
+    robot = robot or TurtleBot3Params()
+    dt = 1.0 / rate
+    n_steps = int(round(duration * rate))
+    fol0 = np.ascontiguousarray(np.asarray(follower_initial, dtype=float))
+    B, F = fol0.shape[:2]
+    if camera.keys.shape[0] != B:
+        raise ValueError(f"camera has {camera.keys.shape[0]} runs, the followers {B}")
+    par = np.zeros(F, dtype=np.int64) if parents is None else np.asarray(parents, dtype=np.int64)
+    tau = np.broadcast_to(np.asarray(robot.wheel_time_constant if wheel_time_constant is None else wheel_time_constant,
+                                     dtype=float), (B,))
+    taus, leader_of_run = np.unique(tau, return_inverse=True)
+    lead0 = np.asarray(path.initial_pose if leader_initial is None else leader_initial, dtype=float)
+    times = np.arange(n_steps) * dt
+    # the inputs every run shares, precomputed: the path commands, references, slip, and the leader
+    path_cmd = np.empty((n_steps, 2))
+    refs = np.empty((n_steps, F, 2))
+    slips = np.zeros((n_steps, F + 1, 2))
+    for k, t in enumerate(times):
+        v_lead, w_lead = path.command(t)
+        path_cmd[k] = float(v_lead), float(w_lead)
+        refs[k] = np.broadcast_to(np.asarray(references(t) if references is not None else controller.reference, dtype=float), (F, 2))
+        if slip is not None:
+            slips[k] = np.asarray(slip(t), dtype=float)
+    h = dt / robot.substeps
+    lag = np.ascontiguousarray(np.stack(lag_factors(tau, h), axis=-1))
+    track, leader_cs = _leader_tracks(lead0, path_cmd, slips, np.ascontiguousarray(np.stack(lag_factors(taus, h), axis=-1)),
+                                      h, robot.substeps, robot.wheel_radius, robot.wheel_separation,
+                                      robot.command_resolution, robot.v_max, robot.w_max)
+    valid = np.zeros((B, n_steps), dtype=bool)
+    sat = np.zeros((B, n_steps, F), dtype=bool)
+    err = np.empty((B, n_steps, F))
+    mind = np.empty((B, n_steps))
+    w_final = np.empty((2, B, F, 2))
+    w_max = np.empty((2, B, F, 2))
+    _kernel(track, leader_cs, leader_of_run.astype(np.int64), path_cmd, refs, slips, par, fol0, lag, h, robot.substeps,
+            robot.wheel_radius, robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max,
+            controller.params.d, controller.params.limits.v_max, controller.params.limits.w_max,
+            _neuron_table(controller.neuron_x, B, F), _neuron_table(controller.neuron_y, B, F),
+            camera.keys, np.ascontiguousarray(camera.sigmas(F + 1)), camera.latency, camera.drop_probability,
+            valid, sat, err, mind, w_final, w_max)
+    return {"t": times, "valid": valid.T, "saturated": sat.transpose(1, 0, 2), "error_norm": err.transpose(1, 0, 2),
+            "min_distance": mind.T, "weights_final": w_final, "weights_max": w_max}
