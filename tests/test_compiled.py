@@ -69,6 +69,10 @@ def test_engine_choice_and_errors(monkeypatch):
     assert resolve_engine("compiled", 1) == "compiled"
     assert resolve_engine("auto", 10) == "numpy"  # not worth compiling
     assert resolve_engine("auto", 10**8) == "compiled"
+    monkeypatch.setattr(compiled, "is_cached", lambda: False)
+    assert resolve_engine("auto", 10**6) == "numpy"
+    monkeypatch.setattr(compiled, "is_cached", lambda: True)
+    assert resolve_engine("auto", 10**6) == "compiled"  # compiled before: worth loading
     with pytest.raises(ParameterError) as info:
         resolve_engine("fortran")
     assert info.value.name == "engine" and info.value.value == "fortran"

@@ -8,7 +8,7 @@ import yaml
 
 from snpd.batch import run_batch
 from snpd.cli import main
-from snpd.config import ConfigError
+from snpd.config import ConfigError, scenario_from_dict
 from snpd.sweep import PRESETS, expand, flatten_summary, load_sweep, run_sweep
 from snpd.sweep_report import aggregate, read_results, t_quantile
 
@@ -36,6 +36,8 @@ def test_expand_grid_zipped_axes_and_seeds():
     # zipped: noise_xy and noise_theta move together
     assert {(s.camera.noise_xy, s.camera.noise_theta) for s in scenarios} == {(0.0007, 0.003), (0.0028, 0.012)}
     assert runs[0].point == {"controller.neuron.lam": 0.0, "camera.noise_xy": 0.0007, "camera.noise_theta": 0.003}
+    # a point is validated once and its seeds share it: still each run's own full scenario
+    assert all(s == scenario_from_dict(r.overrides) for r, s in zip(runs, scenarios))
 
 
 def test_random_points_are_seeded_and_in_range():
@@ -101,6 +103,24 @@ def test_local_workers_give_the_same_table(tmp_path):
     one = rows(run_sweep(spec, tmp_path / "one", workers=1, progress=False))
     two = rows(run_sweep(spec, tmp_path / "two", workers=2, progress=False, chunk_size=3))
     assert one == two
+
+
+def test_compiled_engine_on_threads_gives_the_numpy_table(tmp_path):
+    pytest.importorskip("numba")
+    spec = load_sweep(SMALL)
+    numpy_rows = rows(run_sweep(spec, tmp_path / "numpy", workers=2, progress=False, engine="numpy"))
+    compiled_rows = rows(run_sweep(spec, tmp_path / "compiled", workers=2, progress=False, engine="compiled", chunk_size=5))
+    assert compiled_rows == numpy_rows
+
+
+def test_unknown_engine_is_rejected_before_anything_is_written(tmp_path, capsys):
+    out = tmp_path / "s"
+    with pytest.raises(ConfigError) as info:
+        run_sweep(load_sweep(SMALL), out, progress=False, engine="gpu")
+    assert info.value.name == "--engine" and info.value.value == "gpu"
+    assert not out.exists()
+    assert main(["sweep", "--preset", "lambda", "--engine", "gpu", "--out", str(out)]) == 2
+    assert "--engine='gpu'" in capsys.readouterr().err and not out.exists()
 
 
 def test_dask_local_cluster_gives_the_same_table(tmp_path):

@@ -12,8 +12,8 @@ Two engines run a group: ``"numpy"`` (:func:`snpd.sim.loop.simulate` on arrays) 
 (:func:`snpd.sim.compiled.simulate_compiled`: the same functions compiled with numba and fused per
 run, on every core; ``pip install 'snpd[fast]'``). They give the same metrics (tested to the last bit
 on this machine). ``"auto"`` takes the compiled engine when numba is installed and the work is
-large enough to pay for compiling (once per machine: the kernels are cached on disk), and
-numpy otherwise.
+large enough to pay for compiling (once per machine and version: the kernels are cached on disk)
+or the kernels are already compiled, and numpy otherwise.
 """
 
 from __future__ import annotations
@@ -35,8 +35,10 @@ from snpd.sim.paths import make_path
 __all__ = ["run_batch", "simulate_group", "group_key", "resolve_engine", "ENGINES"]
 
 ENGINES = ("auto", "compiled", "numpy")
-# "auto" compiles for at least this many control steps (about 5 s of the numpy engine)
+# "auto" compiles for at least this many control steps (about 5 s of the numpy engine), and loads
+# kernels compiled before on this machine for at least AUTO_CACHED_STEPS (about 0.3 s of numpy)
 AUTO_MIN_STEPS = 3_000_000
+AUTO_CACHED_STEPS = 200_000
 
 
 _PER_RUN = {
@@ -78,12 +80,14 @@ def resolve_engine(engine: str, steps: int = 0) -> str:
         raise ParameterError("engine", engine, f"must be one of {', '.join(ENGINES)}")
     if engine == "numpy":
         return engine
-    available = _compiled_module() is not None
+    module = _compiled_module()
     if engine == "compiled":
-        if not available:
+        if module is None:
             raise ParameterError("engine", engine, "needs numba (pip install 'snpd[fast]')")
         return engine
-    return "compiled" if available and steps >= AUTO_MIN_STEPS else "numpy"
+    if module is None or steps < AUTO_CACHED_STEPS:
+        return "numpy"
+    return "compiled" if steps >= AUTO_MIN_STEPS or module.is_cached() else "numpy"
 
 
 def _neurons(params: Sequence[NeuronParams]) -> SNPD:

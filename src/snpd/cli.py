@@ -35,6 +35,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from snpd.config import ConfigError
+    from snpd.batch import resolve_engine
+    from snpd.errors import ParameterError
     from snpd.sweep import PRESETS, expand, load_sweep, run_sweep
     from snpd.sweep_report import aggregate, plot_sweep, read_results, write_aggregate
 
@@ -48,11 +50,21 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     name = args.preset or Path(args.config).stem
     out = Path(args.out or f"runs/sweep-{name}")
     runs, scenarios = expand(spec)  # validates every run before anything starts
-    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers} worker(s)"
+    try:
+        engine = resolve_engine(args.engine, sum(int(round(s.duration * s.camera.rate)) for s in scenarios))
+    except ParameterError as exc:
+        raise ConfigError("--engine", exc.value, exc.reason) from exc
+    if args.scheduler:
+        where = f"Dask scheduler {args.scheduler}"
+    else:
+        where = f"{args.workers} thread(s)" if engine == "compiled" else f"{args.workers} worker process(es)"
     print(f"snpd sweep: {len(runs)} runs ({len(runs) // len(spec.seeds)} points x {len(spec.seeds)} seeds), "
-          f"{scenarios[0].duration:g} s each, on {where} -> {out}")
+          f"{scenarios[0].duration:g} s each, {engine} engine on {where} -> {out}")
+    if args.engine == "auto" and engine == "numpy" and resolve_engine("auto", 10**12) == "numpy":
+        print("  (numba is not installed: pip install 'snpd[fast]' for the compiled engine, about 15x faster)")
     results = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                        chunk_size=args.chunk, progress=not args.no_progress)
+                        chunk_size=args.chunk, progress=not args.no_progress, engine=engine,
+                        expanded=(runs, scenarios))
     params, rows = read_results(results)
     agg = aggregate(params, rows)
     write_aggregate(agg, out / "summary.csv")
@@ -114,10 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--config", help="sweep specification (YAML)")
     sw.add_argument("--preset", help="a built-in sweep: lambda")
     sw.add_argument("--out", help="output folder (default runs/sweep-NAME)")
-    sw.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    sw.add_argument("--workers", type=int, default=2,
+                    help="local worker processes, or threads with the compiled engine (default 2)")
+    sw.add_argument("--engine", default="auto", help="batch engine: auto (compiled if numba is installed and "
+                    "the sweep is large, else numpy), compiled, numpy (default auto)")
     sw.add_argument("--scheduler", help="address of a Dask distributed scheduler (instead of local workers)")
     sw.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
-    sw.add_argument("--chunk", type=int, default=500, help="runs per lockstep batch / task (default 500)")
+    sw.add_argument("--chunk", type=int, default=None,
+                    help="runs per lockstep batch / task (default 500; 2500 with the compiled engine)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.set_defaults(func=_cmd_sweep)
     ex = sub.add_parser("experiment", help="experiments beyond the paper: disturbance")

@@ -19,7 +19,9 @@ A sweep specification (YAML)::
 Every run is ``base`` + one point + one seed; all of them are built and validated before the
 first one starts. Runs are executed in chunks (lockstep batches, :func:`snpd.batch.run_batch`) by
 local worker processes or on a Dask cluster; each finished chunk is appended to ``results.csv`` at
-once, so an interrupted sweep keeps what it finished and ``resume`` continues.
+once, so an interrupted sweep keeps what it finished and ``resume`` continues. With the compiled
+engine (:mod:`snpd.sim.compiled`, numba installed) a local sweep runs in this process and the
+kernel spreads each chunk's runs over ``workers`` threads instead.
 """
 
 from __future__ import annotations
@@ -31,15 +33,16 @@ import math
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import yaml
 
-from snpd.batch import run_batch
+from snpd.batch import resolve_engine, run_batch
 from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict
+from snpd.errors import ParameterError
 from snpd.experiment import Scenario
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
@@ -142,7 +145,7 @@ def load_sweep(source: str | Path | dict[str, Any]) -> SweepSpec:
     seeds = data.get("seeds", 1)
     if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
         seeds = tuple(range(seeds))
-    elif isinstance(seeds, list) and seeds and all(isinstance(s, int) and s >= 0 for s in seeds):
+    elif isinstance(seeds, list) and seeds and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
         seeds = tuple(seeds)
     else:
         raise ConfigError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
@@ -189,12 +192,15 @@ def expand(spec: SweepSpec) -> tuple[list[Run], list[Scenario]]:
         overrides = dict(spec.base)
         for key, value in point.items():
             overrides = merge(overrides, _nest(key, value))
+        first = None
         for seed in spec.seeds:
             ov = merge(overrides, {"seed": seed})
             try:
-                s = scenario_from_dict(ov)
+                # the seeds of a point differ in the seed alone: validate the point once
+                s = scenario_from_dict(ov) if first is None else replace(first, seed=seed)
             except ConfigError as exc:
                 raise ConfigError(exc.name, exc.value, f"{exc.reason} (in the sweep point {point})") from exc
+            first = first or s
             runs.append(Run(len(runs), point, seed, ov))
             scenarios.append(s)
     return runs, scenarios
@@ -215,9 +221,9 @@ def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def run_chunk(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
+def run_chunk(scenarios: Sequence[Scenario], engine: str = "auto") -> list[dict[str, Any]]:
     """One task: a lockstep batch of runs -> flattened metrics (picklable, for workers and Dask)."""
-    return [flatten_summary(s) for s in run_batch(scenarios)]
+    return [flatten_summary(s) for s in run_batch(scenarios, engine=engine)]
 
 
 def _columns(runs: Sequence[Run]) -> list[str]:
@@ -263,17 +269,26 @@ def run_sweep(
     workers: int = 1,
     scheduler: str | None = None,
     resume: bool = False,
-    chunk_size: int = 500,
+    chunk_size: int | None = None,
     progress: bool = True,
     submit: Callable[..., Any] | None = None,
+    engine: str = "auto",
+    expanded: tuple[list[Run], list[Scenario]] | None = None,
 ) -> Path:
     """Run every run of ``spec`` not yet in ``out_dir/results.csv``; returns the results path.
 
-    ``workers`` local processes (1: in this process), or ``scheduler`` the address of a Dask
-    distributed scheduler. Raises :class:`ConfigError` before anything runs if the spec is invalid,
-    or if ``resume`` finds a different sweep in ``out_dir``.
+    ``workers`` local processes (1: in this process) or, with the compiled engine, threads of this
+    process; or ``scheduler`` the address of a Dask distributed scheduler. ``engine`` is decided
+    once for the whole sweep (:func:`snpd.batch.resolve_engine`). ``chunk_size`` runs per task
+    (default 500, 2500 with the compiled engine). ``expanded`` is ``expand(spec)`` if already done.
+    Raises :class:`ConfigError` before anything runs if the spec is invalid, or if ``resume`` finds a
+    different sweep in ``out_dir``.
     """
-    runs, scenarios = expand(spec)
+    runs, scenarios = expanded or expand(spec)
+    try:  # decided (and checked) before anything is written
+        engine = resolve_engine(engine, sum(int(round(s.duration * s.camera.rate)) for s in scenarios))
+    except ParameterError as exc:
+        raise ConfigError("--engine", exc.value, exc.reason) from exc
     out = Path(out_dir)
     spec_file, results = out / "sweep.yaml", out / "results.csv"
     stored = spec.to_dict()
@@ -304,18 +319,26 @@ def run_sweep(
         if bar:
             bar.update(len(ids))
 
-    # at most chunk_size runs per task, and at least one task per worker
-    size = max(1, min(chunk_size, math.ceil(len(todo) / max(1, workers if scheduler is None else 4 * workers))))
+    threaded = engine == "compiled" and scheduler is None  # one process, the kernel on every worker thread
+    if chunk_size is None:
+        chunk_size = 2500 if threaded else 500
+    # at most chunk_size runs per task, and at least one task per worker process
+    per = 1 if threaded else (workers if scheduler is None else 4 * workers)
+    size = max(1, min(chunk_size, math.ceil(len(todo) / max(1, per))))
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     try:
         if scheduler is not None:
-            _run_dask(scheduler, chunks, scenarios, write)
-        elif workers <= 1:
+            _run_dask(scheduler, chunks, scenarios, write, engine)
+        elif workers <= 1 or threaded:
+            if threaded:
+                from snpd.sim.compiled import set_threads
+
+                set_threads(workers)
             for ids in chunks:
-                write(ids, run_chunk([scenarios[i] for i in ids]))
+                write(ids, run_chunk([scenarios[i] for i in ids], engine))
         else:
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                pending = {pool.submit(run_chunk, [scenarios[i] for i in ids]): ids for ids in chunks}
+                pending = {pool.submit(run_chunk, [scenarios[i] for i in ids], engine): ids for ids in chunks}
                 while pending:
                     finished, _ = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in finished:
@@ -327,7 +350,7 @@ def run_sweep(
     return results
 
 
-def _run_dask(address: str, chunks: Iterable[Sequence[int]], scenarios: Sequence[Scenario], write) -> None:
+def _run_dask(address: str, chunks: Iterable[Sequence[int]], scenarios: Sequence[Scenario], write, engine: str) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:
@@ -335,6 +358,6 @@ def _run_dask(address: str, chunks: Iterable[Sequence[int]], scenarios: Sequence
     with Client(address, timeout="20s") as client:
         futures = {}
         for ids in chunks:
-            futures[client.submit(run_chunk, [scenarios[i] for i in ids], pure=False)] = ids
+            futures[client.submit(run_chunk, [scenarios[i] for i in ids], engine, pure=False)] = ids
         for fut in as_completed(futures):
             write(futures[fut], fut.result())

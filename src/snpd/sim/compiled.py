@@ -42,7 +42,7 @@ from snpd.sim.turtlebot3 import (
     wheel_components, wrap_heading,
 )
 
-__all__ = ["simulate_compiled", "set_threads", "cache_dir"]
+__all__ = ["simulate_compiled", "set_threads", "cache_dir", "is_cached"]
 
 
 @overload(elementwise.select)
@@ -104,6 +104,12 @@ def cache_dir() -> Path:
     for module in (elementwise, neuron, formation, turtlebot3, noise, camera_model, sys.modules[__name__]):
         digest.update(Path(module.__file__).read_bytes())
     return Path(base) / f"numba-{digest.hexdigest()[:16]}"
+
+
+def is_cached() -> bool:
+    """Whether this machine already holds the compiled kernels of these sources."""
+    folder = cache_dir()
+    return folder.is_dir() and any(folder.rglob("*.nbi"))
 
 
 def _cached_jit(**options: Any) -> Callable[[Callable], Any]:
