@@ -45,6 +45,15 @@ def test_run_batch_summaries_match_single_summaries():
         assert r == expected
 
 
+def test_batch_summaries_of_a_chain_match_single_summaries():
+    # string stability too; all runs' metrics are computed at once, the single run's alone
+    cfg = {"duration": 10.0, "formation": {"shape": "column", "followers": 3, "spacing": 0.5, "chain": True}}
+    scenarios = [scenario_from_dict({**cfg, "seed": seed}) for seed in (3, 4, 5)]
+    for s, r in zip(scenarios, run_batch(scenarios, engine="numpy")):
+        expected = summarize(run_scenario(s), s)
+        assert "string_stability" in expected and r == expected
+
+
 def test_batch_group_must_share_structure():
     a = scenario_from_dict({"duration": 5.0})
     b = scenario_from_dict({"duration": 6.0})

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from snpd.config import scenario_from_dict
-from snpd.experiment import Metrics, failure_time, read_timeseries, run_scenario, summarize, write_run
+from snpd.experiment import Metrics, failure_time, failure_times, read_timeseries, run_scenario, summarize, write_run
 
 NOISE_FREE = {"camera": {"noise_xy": 0.0, "noise_theta": 0.0, "drop_probability": 0.0}}
 
@@ -105,3 +105,13 @@ def test_summary_and_run_folder(tmp_path):
     np.testing.assert_allclose(back["w1_x"], series["weights_x"][:, 0, 0], rtol=1e-8)
     np.testing.assert_allclose(back["follower_x"], series["follower_pose"][:, 0, 0], rtol=1e-8)
     assert json.loads((out / "summary.json").read_text())["final_weights"] == summary["final_weights"]
+
+
+@pytest.mark.parametrize("n, window", [(1500, 5.0), (40, 5.0), (100, 0.01), (150, 5.0), (151, 5.0), (1, 5.0)])
+def test_failure_times_of_many_runs_equal_the_one_run_definition(n, window):
+    rng = np.random.default_rng(n)
+    t, m = np.arange(n) / 30.0, Metrics(saturation_window=window)
+    for p_sat in (0.3, 0.55, 0.8):  # some runs fail by saturation, some by error, some never
+        err = np.abs(rng.normal(0.03, 0.03, size=(40, n)))
+        sat = rng.random((40, n)) < p_sat
+        assert failure_times(t, err, sat, m, 30.0) == [failure_time(t, err[b], sat[b], m, 30.0) for b in range(40)]

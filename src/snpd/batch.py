@@ -25,7 +25,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario, follower_metrics, follower_starts, formation_of, run_scenario, run_summary, schedule_of, slip_schedule, summarize
+from snpd.experiment import (
+    Scenario, follower_metrics_many, follower_starts, formation_of, run_scenario, run_summary, schedule_of, slip_schedule,
+    string_stability, summarize,
+)
 from snpd.formation import FormationController, NeuronParams, world_pose
 from snpd.neuron import SNPD
 from snpd.sim.camera_model import BatchModelCamera
@@ -137,14 +140,21 @@ def _simulate(scenarios: Sequence[Scenario], record: str, engine: str) -> dict[s
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
-    t = series["t"]
+    t, s0 = series["t"], scenarios[0]
+    err, sat = series["error_norm"], series["saturated"]  # (time, run, follower)
+    wf, wm = series["weights_final"], series["weights_max"]  # (2 neurons, run, follower, 2)
+    # a group shares its metrics thresholds and rate (group_key), so every run's metrics come at once
+    per_follower = [follower_metrics_many(t, err[:, :, j].T, sat[:, :, j].T, np.moveaxis(wf[:, :, j], 0, 1),
+                                          np.moveaxis(wm[:, :, j], 0, 1), s0.metrics, s0.camera.rate)
+                    for j in range(err.shape[2])]
+    parents = formation_of(s0).parents
     out = []
     for b, s in enumerate(scenarios):
-        err, sat = series["error_norm"][:, b], series["saturated"][:, b]
-        wf, wm = series["weights_final"][:, b], series["weights_max"][:, b]  # (2 neurons, F, 2)
-        followers = [follower_metrics(t, err[:, j], sat[:, j], wf[:, j], wm[:, j], s.metrics, s.camera.rate)
-                     for j in range(err.shape[1])]
-        out.append(run_summary(followers, s, t, series["valid"][:, b], truth=True, min_distance=series["min_distance"][:, b]))
+        summary = run_summary([f[b] for f in per_follower], s, t, series["valid"][:, b], truth=True,
+                              min_distance=series["min_distance"][:, b])
+        if any(p != 0 for p in parents):
+            summary["string_stability"] = string_stability(parents, t, err[:, b])
+        out.append(summary)
     return out
 
 

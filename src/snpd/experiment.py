@@ -272,7 +272,19 @@ def follower_metrics(
     """Metrics of one follower from its error norm and saturation flags over time.
 
     ``weights_final`` / ``weights_max`` are ``(2, 2)``: rows the x and y neurons, columns (w1, w2).
+    The same computation as :func:`follower_metrics_many` for one run.
     """
+    err = np.asarray(err, dtype=float)
+    if not np.all(np.isfinite(err)):
+        return _follower_metrics_masked(t, err, sat, weights_final, weights_max, m, rate)
+    wf, wm = np.asarray(weights_final, dtype=float)[None], np.asarray(weights_max, dtype=float)[None]
+    return follower_metrics_many(t, err[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
+
+
+def _follower_metrics_masked(
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
+) -> dict[str, Any]:
+    """:func:`follower_metrics` of a series with gaps (non-finite errors, e.g. a recording)."""
     ok = np.isfinite(err)
     last = t >= t[-1] - m.last_window + 0.5 / rate
 
@@ -290,6 +302,67 @@ def follower_metrics(
         "saturation_fraction": {"all": float(sat.mean()), "last_10s": float(sat[last].mean())},
         "failure_time_s": failure_time(t, np.where(ok, err, 0.0), sat, m, rate),
     }
+
+
+def follower_metrics_many(
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: np.ndarray, weights_max: np.ndarray,
+    m: Metrics, rate: float, block: int = 1000,
+) -> list[dict[str, Any]]:
+    """:func:`follower_metrics` of many runs of one follower at once (rows of ``err``, ``sat``:
+    ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
+    out: list[dict[str, Any]] = []
+    last = t >= t[-1] - m.last_window + 0.5 / rate
+    for start in range(0, err.shape[0], block):
+        e = np.ascontiguousarray(err[start:start + block], dtype=float)
+        sa = np.ascontiguousarray(sat[start:start + block], dtype=bool)
+        finite = np.all(np.isfinite(e), axis=1)
+        rms_all = np.sqrt(_row_means(e ** 2))
+        e_last = e[:, last]
+        rms_last, max_last = np.sqrt(_row_means(e_last ** 2)), np.max(e_last, axis=1)
+        sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, last], axis=1)
+        fail = failure_times(t, np.where(np.isfinite(e), e, 0.0), sa, m, rate)
+        for i in range(e.shape[0]):
+            b = start + i
+            wf, wm = np.asarray(weights_final[b], dtype=float), np.asarray(weights_max[b], dtype=float)
+            if not finite[i]:
+                out.append(_follower_metrics_masked(t, e[i], sa[i], wf, wm, m, rate))
+                continue
+            out.append({
+                "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
+                "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
+                "rms_error_m": {"all": float(rms_all[i]), "last_10s": float(rms_last[i])},
+                "max_error_m_last_10s": float(max_last[i]),
+                "final_error_m": float(e[i, -1]),
+                "saturation_fraction": {"all": float(sat_all[i]), "last_10s": float(sat_last[i])},
+                "failure_time_s": fail[i],
+            })
+    return out
+
+
+def _row_means(x: np.ndarray) -> np.ndarray:
+    # a sequential sum (cumsum) rather than numpy's pairwise SIMD one, whose rounding depends on
+    # where a row starts in memory: a run's metrics are then the same alone and in any batch
+    return np.cumsum(x, axis=1)[:, -1] / x.shape[1]
+
+
+def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> list[float | None]:
+    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once."""
+    B, n = err.shape
+    below = err < m.converged_error
+    converged = np.any(below, axis=1)
+    k0 = np.argmax(below, axis=1)[:, None]
+    win = max(1, int(round(m.saturation_window * rate)))
+    csum = np.concatenate([np.zeros((B, 1)), np.cumsum(saturated.astype(float), axis=1)], axis=1)
+    k = np.arange(n)
+    full = k - win + 1 >= k0
+    # csum[:, max(k + 1 - win, 0)] by slicing (a gather is several times slower)
+    head = min(win - 1, n)
+    lo = np.concatenate([np.repeat(csum[:, :1], head, axis=1), csum[:, :n - head]], axis=1)
+    share = (csum[:, 1:] - lo) / win
+    bad = (k >= k0) & ((err > m.failure_error) | (full & (share > m.saturation_share)))
+    hit = converged & np.any(bad, axis=1)
+    first = np.argmax(bad, axis=1)
+    return [float(t[first[b]]) if hit[b] else None for b in range(B)]
 
 
 def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
