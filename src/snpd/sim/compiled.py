@@ -341,11 +341,12 @@ def simulate_compiled(
     mind = np.empty((B, n_steps))
     w_final = np.empty((2, B, F, 2))
     w_max = np.empty((2, B, F, 2))
-    _kernel(track, leader_cs, leader_of_run.astype(np.int64), path_cmd, refs, slips, par, fol0, lag, h, robot.substeps,
-            robot.wheel_radius, robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max,
-            controller.params.d, controller.params.limits.v_max, controller.params.limits.w_max,
-            _neuron_table(controller.neuron_x, B, F), _neuron_table(controller.neuron_y, B, F),
-            camera.keys, np.ascontiguousarray(camera.sigmas(F + 1)), camera.latency, camera.drop_probability,
-            valid, sat, err, mind, w_final, w_max)
+    with numba.parallel_chunksize(256):  # threads take runs in chunks as they free up (a shared machine)
+        _kernel(track, leader_cs, leader_of_run.astype(np.int64), path_cmd, refs, slips, par, fol0, lag, h, robot.substeps,
+                robot.wheel_radius, robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max,
+                controller.params.d, controller.params.limits.v_max, controller.params.limits.w_max,
+                _neuron_table(controller.neuron_x, B, F), _neuron_table(controller.neuron_y, B, F),
+                camera.keys, np.ascontiguousarray(camera.sigmas(F + 1)), camera.latency, camera.drop_probability,
+                valid, sat, err, mind, w_final, w_max)
     return {"t": times, "valid": valid.T, "saturated": sat.transpose(1, 0, 2), "error_norm": err.transpose(1, 0, 2),
             "min_distance": mind.T, "weights_final": w_final, "weights_max": w_max}
