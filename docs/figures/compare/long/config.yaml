@@ -41,3 +41,7 @@ render:
   camera_height: 3.0
   detector: {quad_decimate: 1.5}
   frame_loss: 0.01
+disturbances: []
+formation: null
+formation_switches: []
+initial_offset: [-0.2, 0.2]
