@@ -118,7 +118,7 @@ def bench_batch(B: int, duration: float, repeats: int) -> dict[str, tuple[float,
     for engine in ("numpy", "compiled"):
         best, med = timed(lambda: simulate_group(sc, engine=engine), repeats if engine == "compiled" or B < 10_000 else 1)
         out[engine] = (n / best, n / med)
-    best, med = timed(simulation_only(sc), repeats)
+    best, med = timed(simulation_only(sc), 2 * repeats - 1)
     out["compiled_sim"] = (n / best, n / med)
     return out
 
@@ -165,6 +165,7 @@ def main() -> None:
     q = args.quick
     info = basic_info()
     compiled.set_threads(os.cpu_count() or 1)
+    load0 = os.getloadavg()[0]
     us = bench_controller(2000 if q else 20000)
     print(f"controller step: {us:.1f} us", flush=True)
     cold, warm = bench_compile()
@@ -182,6 +183,7 @@ def main() -> None:
     sweeps = {e: bench_sweep(n_sweep, 50.0, e) for e in ("compiled", "numpy")}
     print(f"sweep of {n_sweep} runs x 50 s: " + ", ".join(f"{e} {t:.1f} s" for e, t in sweeps.items()), flush=True)
     prof = profile_compiled(10_000 if not q else 1000, 50.0 if not q else 5.0)
+    us_end, load1 = bench_controller(2000 if q else 20000), os.getloadavg()[0]  # how busy the machine was
 
     big = rows[-1][2]
     target = big["compiled_sim"][0] >= 10e6
@@ -194,7 +196,9 @@ def main() -> None:
         "",
         "A control step is one camera frame of one run: camera model (noise, latency, drops), leader path,",
         "two SNPD updates, eq (4), saturation, the exact integration of both robots, and the run's metrics.",
-        "Best of 5 repeats, median in brackets (steps per second).",
+        "Best of 5 repeats (9 for the simulation alone), median in brackets (steps per second). The machine",
+        f"is shared and its speed drifts: the controller step took {us:.0f} µs at the start of this run and",
+        f"{us_end:.0f} µs at its end (load average {load0:.2f} and {load1:.2f}).",
         "",
         "| what | result |",
         "|---|---|",

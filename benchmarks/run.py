@@ -1,9 +1,10 @@
 """Run every benchmark and assemble docs/benchmarks.md.
 
-    PYTHONPATH=src python benchmarks/run.py [--quick]
+    PYTHONPATH=src python benchmarks/run.py [--quick] [--only core.py]
 
 Each benchmark script measures its figures side by side in one run and writes its own section
-(docs/benchmarks_*.md); this script runs them one after the other and joins the sections.
+(docs/benchmarks_*.md); this script runs them one after the other and joins the sections
+(``--only`` reruns one script and joins its new section with the others' last ones).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ SCRIPTS = [("core.py", "benchmarks_core.md"), ("perception.py", "benchmarks_perc
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=[script for script, _ in SCRIPTS], help="rerun this script only")
     args = ap.parse_args()
     parts = ["# Benchmarks", "",
              "Measured with `PYTHONPATH=src python benchmarks/run.py` on a shared 2-core machine: figures move",
@@ -30,10 +32,11 @@ def main() -> int:
         if not path.exists():
             continue
         cmd = [sys.executable, str(path)] + (["--quick"] if args.quick and script == "core.py" else [])
-        print(f"== {script}", flush=True)
-        if subprocess.run(cmd, cwd=ROOT).returncode != 0:
-            failed.append(script)
-            continue
+        if args.only in (None, script):
+            print(f"== {script}", flush=True)
+            if subprocess.run(cmd, cwd=ROOT).returncode != 0:
+                failed.append(script)
+                continue
         md = ROOT / "docs" / section
         if md.exists():
             parts += [md.read_text().strip(), ""]
