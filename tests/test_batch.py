@@ -54,6 +54,18 @@ def test_batch_summaries_of_a_chain_match_single_summaries():
         assert "string_stability" in expected and r == expected
 
 
+def test_group_keys_share_work_but_not_results():
+    from dataclasses import replace
+
+    from snpd.batch import group_keys
+
+    base = scenario_from_dict({"duration": 5.0})
+    fresh = [scenario_from_dict({"duration": 5.0, "seed": 3}), scenario_from_dict({"duration": 6.0})]
+    scenarios = [replace(base, seed=1), replace(base, seed=2)] + fresh
+    assert group_keys(scenarios) == [group_key(s) for s in scenarios]
+    assert len(set(group_keys(scenarios))) == 2  # equal content groups together, other content apart
+
+
 def test_batch_group_must_share_structure():
     a = scenario_from_dict({"duration": 5.0})
     b = scenario_from_dict({"duration": 6.0})

@@ -35,7 +35,7 @@ from snpd.sim.camera_model import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
 
-__all__ = ["run_batch", "simulate_group", "group_key", "resolve_engine", "ENGINES"]
+__all__ = ["run_batch", "simulate_group", "group_key", "group_keys", "resolve_engine", "ENGINES"]
 
 ENGINES = ("auto", "compiled", "numpy")
 # "auto" compiles for at least this many control steps (about 5 s of the numpy engine), and loads
@@ -66,6 +66,19 @@ def group_key(s: Scenario) -> str:
             value = tuple(getattr(value, g) for g in _kept(type(value), name))
         parts.append(value)
     return repr(parts)
+
+
+def group_keys(scenarios: Sequence[Scenario]) -> list[str]:
+    """:func:`group_key` of each scenario; scenarios sharing their non-per-run parts as objects (as
+    the seeds of a sweep point do) share one computation."""
+    memo: dict[tuple[int, ...], str] = {}
+    out = []
+    for s in scenarios:
+        ident = (id(type(s)),) + tuple(id(getattr(s, name)) for name in _kept(type(s), ""))
+        if ident not in memo:
+            memo[ident] = group_key(s)
+        out.append(memo[ident])
+    return out
 
 
 def _compiled_module():
@@ -103,7 +116,7 @@ def _neurons(params: Sequence[NeuronParams]) -> SNPD:
 def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engine: str = "auto") -> dict[str, np.ndarray]:
     """Simulate scenarios of one group (equal :func:`group_key`) in lockstep; series have axes
     (time, run, ...). The compiled engine records metrics only."""
-    keys = {group_key(s) for s in scenarios}
+    keys = set(group_keys(scenarios))
     if len(keys) != 1:
         raise ParameterError("scenarios", len(keys), "must share everything but per-run parameters (one group)")
     return _simulate(scenarios, record, engine)
@@ -163,11 +176,11 @@ def run_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000, engine: st
     at most ``max_batch`` runs on ``engine``; rendered-camera scenarios run one by one."""
     results: list[dict[str, Any] | None] = [None] * len(scenarios)
     groups: dict[str, list[int]] = {}
-    for i, s in enumerate(scenarios):
+    for i, (s, key) in enumerate(zip(scenarios, group_keys(scenarios))):
         if s.camera_kind != "model":
             results[i] = summarize(run_scenario(s), s)
         else:
-            groups.setdefault(group_key(s), []).append(i)
+            groups.setdefault(key, []).append(i)
     # one decision for all the work, so that "auto" does not switch engines between groups
     engine = resolve_engine(engine, _steps([scenarios[i] for idx in groups.values() for i in idx]))
     for idx in groups.values():
