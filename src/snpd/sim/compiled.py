@@ -89,7 +89,7 @@ for _fn in (
     turtlebot3.integrate_components, turtlebot3.wrap_heading, noise.mix64, noise.uniform, noise.quantile_central, noise.quantile_tail, noise.normal,
     camera_model.draws_per_frame, camera_model.draw_index, camera_model.kept_frame,
 ):
-    register_jitable(_fn)
+    register_jitable(error_model="numpy")(_fn)  # no zero-division checks: inf and NaN as numpy
 
 
 def cache_dir() -> Path:
