@@ -186,7 +186,14 @@ def main() -> None:
     us_end, load1 = bench_controller(2000 if q else 20000), os.getloadavg()[0]  # how busy the machine was
 
     big = rows[-1][2]
-    target = big["compiled_sim"][0] >= 10e6
+    best, median = big["compiled_sim"]
+    if median >= 10e6:
+        verdict = f"**met** by the compiled engine's simulation ({best / 1e6:.1f} M best, {median / 1e6:.1f} M median)"
+    elif best >= 10e6:
+        verdict = (f"**at the edge**: reached by the compiled engine's simulation in its best repeat "
+                   f"({best / 1e6:.1f} M) but not in the median ({median / 1e6:.1f} M)")
+    else:
+        verdict = f"**not met** by the compiled engine's simulation ({best / 1e6:.1f} M best, {median / 1e6:.1f} M median)"
     lines = [
         "## Controller and simulators (`benchmarks/core.py`)",
         "",
@@ -214,10 +221,21 @@ def main() -> None:
             f"| {r['compiled'][0] / single:,.0f}× |")
     lines += [
         "",
-        f"The issue's target, 10 million control steps per second at B = 10,000, is **{'met' if target else 'not met'}** "
-        f"by the compiled engine's simulation ({big['compiled_sim'][0] / 1e6:.1f} M best, {big['compiled_sim'][1] / 1e6:.1f} M median); "
-        f"end to end from 10,000 Scenario objects (grouping, per-run arrays and keys, the leader's path) it is "
+        f"The issue's target, 10 million control steps per second at B = 10,000, is {verdict}; end to end from "
+        f"10,000 Scenario objects (grouping, per-run arrays and keys, the leader's path) it is "
         f"{big['compiled'][0] / 1e6:.1f} M. The target of 50× the looped single run is met by both engines at B = 10,000.",
+        "",
+        "Where a compiled control step's time goes: about 180 ns of one core per run and step on this machine",
+        "when it is quiet, i.e. 11 M steps/s on both cores, and half that when the host is busy. Most of it",
+        "is transcendental functions called one at a time: six sine-cosine pairs per follower and step (the",
+        "controller's eq 1 and eq 2-4 angles, the true offset point for the metrics, three quadrature nodes",
+        "of the robot), six normals (a rational function, a logarithm in 5 % of them) and some 17 divisions.",
+        "Removing one part at a time (2026-12-13, single thread) took 40 ns off without the camera noise,",
+        "about 50 ns without the robots' integration and 17 ns without the metrics. More would need",
+        "the runs vectorized across SIMD lanes with a vector math library (numba's LLVM from PyPI has no",
+        "SVML), i.e. a kernel in C or C++ with its own build; or fewer evaluations of the same math (the",
+        "heading's sine and cosine by angle addition), which would change results at the last bit and so",
+        "every published figure.",
         "",
         "| one-time cost of the compiled engine | |",
         "|---|---|",
