@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.formation import ControllerParams, FormationController, NeuronParams, world_pose
+from snpd.formation import ControllerParams, FormationController, world_pose
 from snpd.sim.camera_model import CameraModelParams, ModelCamera, OdometryPoses
 from snpd.sim.loop import run_formation
 from snpd.sim.paths import make_path
