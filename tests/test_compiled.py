@@ -135,3 +135,26 @@ def test_counter_based_normals_are_standard_and_independent():
     assert np.max(np.abs(c - np.eye(8))) < 0.01  # across streams and lag 1 within a stream
     u = noise.uniform(keys[0], np.arange(100_000, dtype=np.uint64))
     assert 0.0 < u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.005
+
+
+def test_unwritable_cache_compiles_without_caching(tmp_path):
+    # numba's own fallback would cache next to compiled.py, where a change to the math goes unseen
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    pycache = Path(compiled.__file__).parent / "__pycache__"
+    before = set(pycache.glob("*.nbi")) if pycache.is_dir() else set()
+    code = ("from dataclasses import replace; from snpd.config import scenario_from_dict; "
+            "from snpd.batch import simulate_group; "
+            "r = simulate_group([replace(scenario_from_dict({'duration': 1.0}), seed=i) for i in range(2)], engine='compiled'); "
+            "print(r['error_norm'].shape)")
+    env = {**os.environ, "SNPD_CACHE_DIR": str(blocker / "cache")}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "(30, 2, 1)"
+    after = set(pycache.glob("*.nbi")) if pycache.is_dir() else set()
+    assert after == before

@@ -112,10 +112,25 @@ def is_cached() -> bool:
     return folder.is_dir() and any(folder.rglob("*.nbi"))
 
 
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
 def _cached_jit(**options: Any) -> Callable[[Callable], Any]:
     def decorate(fn: Callable) -> Any:
+        folder = cache_dir()
+        if not _writable(folder):
+            # no cache rather than numba's fallback next to this file, which would not see the math change
+            return numba.njit(error_model="numpy", **options)(fn)
         saved = numba.config.CACHE_DIR
-        numba.config.CACHE_DIR = str(cache_dir())  # read when the dispatcher sets up its cache
+        numba.config.CACHE_DIR = str(folder)  # read when the dispatcher sets up its cache
         try:
             return numba.njit(cache=True, error_model="numpy", **options)(fn)
         finally:
