@@ -131,7 +131,14 @@ def test_dask_local_cluster_gives_the_same_table(tmp_path):
                                   dashboard_address=None, worker_dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         remote = rows(run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False, chunk_size=2))
-    assert remote == local
+        try:
+            import numba  # noqa: F401
+        except ImportError:
+            compiled_remote = remote
+        else:  # the compiled engine on the workers too
+            compiled_remote = rows(run_sweep(spec, tmp_path / "dask-compiled", scheduler=cluster.scheduler_address,
+                                             progress=False, chunk_size=4, engine="compiled"))
+    assert remote == local and compiled_remote == local
 
 
 def test_aggregate_statistics_by_hand():
