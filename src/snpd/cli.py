@@ -61,7 +61,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     print(f"snpd sweep: {len(runs)} runs ({len(runs) // len(spec.seeds)} points x {len(spec.seeds)} seeds), "
           f"{scenarios[0].duration:g} s each, {engine} engine on {where} -> {out}")
     if args.engine == "auto" and engine == "numpy" and resolve_engine("auto", 10**12) == "numpy":
-        print("  (numba is not installed: pip install 'snpd[fast]' for the compiled engine, about 15x faster)")
+        print("  (numba is not installed: pip install 'snpd[fast]' for the compiled engine, about 10x faster)")
     results = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                         chunk_size=args.chunk, progress=not args.no_progress, engine=engine,
                         expanded=(runs, scenarios))
