@@ -6,8 +6,9 @@ Not a second implementation of the math: the kernel below calls the component fu
 / :mod:`snpd.sim.noise` (noise, drops), which numba compiles for scalars (``register_jitable``).
 What is written here is only the loop: the order of a control step of :func:`~snpd.sim.loop.simulate`
 (camera, leader command, controller on a delivered frame, hold, metrics, robots), for one run at a
-time, every run on its own thread-pool slot, with no array temporaries. The tests check that it gives
-the numpy loop's metrics to floating-point round-off.
+time, runs spread over the thread pool in chunks, with no array temporaries. The tests check that it
+gives the numpy loop's metrics to the last bit (both call the same libm; on a platform where numpy's
+own SIMD functions are used, expect agreement to round-off).
 
 The lead robot's path commands are the same in every run, so its trajectory is computed once per
 distinct wheel lag and shared. Supports what :func:`snpd.batch.simulate_group`
