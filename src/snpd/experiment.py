@@ -249,59 +249,19 @@ def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metri
     """First time, after the error norm first fell under ``converged_error``, that the error exceeds
     ``failure_error`` or the trailing ``saturation_window`` (entirely after convergence) is more than
     ``saturation_share`` saturated. ``None`` if that never happens (or the run never converged)."""
-    below = np.flatnonzero(err < m.converged_error)
-    if below.size == 0:
-        return None
-    k0 = int(below[0])
-    win = max(1, int(round(m.saturation_window * rate)))
-    sat = saturated.astype(float)
-    csum = np.concatenate([[0.0], np.cumsum(sat)])
-    k = np.arange(k0, t.size)
-    too_big = err[k] > m.failure_error
-    full = k - win + 1 >= k0
-    share = np.where(full, (csum[k + 1] - csum[np.maximum(k + 1 - win, 0)]) / win, 0.0)
-    bad = too_big | (full & (share > m.saturation_share))
-    if not np.any(bad):
-        return None
-    return float(t[k[np.argmax(bad)]])
+    return failure_times(t, np.asarray(err, dtype=float)[None], np.asarray(saturated)[None], m, rate)[0]
 
 
 def follower_metrics(
     t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
 ) -> dict[str, Any]:
-    """Metrics of one follower from its error norm and saturation flags over time.
+    """Metrics of one follower from its error norm and saturation flags over time (non-finite
+    errors, e.g. gaps in a recording, are left out).
 
     ``weights_final`` / ``weights_max`` are ``(2, 2)``: rows the x and y neurons, columns (w1, w2).
-    The same computation as :func:`follower_metrics_many` for one run.
     """
-    err = np.asarray(err, dtype=float)
-    if not np.all(np.isfinite(err)):
-        return _follower_metrics_masked(t, err, sat, weights_final, weights_max, m, rate)
     wf, wm = np.asarray(weights_final, dtype=float)[None], np.asarray(weights_max, dtype=float)[None]
-    return follower_metrics_many(t, err[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
-
-
-def _follower_metrics_masked(
-    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
-) -> dict[str, Any]:
-    """:func:`follower_metrics` of a series with gaps (non-finite errors, e.g. a recording)."""
-    ok = np.isfinite(err)
-    last = t >= t[-1] - m.last_window + 0.5 / rate
-
-    def rms(mask):
-        sel = mask & ok
-        return float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else None
-
-    wf, wm = np.asarray(weights_final, dtype=float), np.asarray(weights_max, dtype=float)
-    return {
-        "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
-        "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
-        "rms_error_m": {"all": rms(np.ones_like(ok)), "last_10s": rms(last)},
-        "max_error_m_last_10s": float(np.max(err[last & ok])) if (last & ok).any() else None,
-        "final_error_m": float(err[ok][-1]) if ok.any() else None,
-        "saturation_fraction": {"all": float(sat.mean()), "last_10s": float(sat[last].mean())},
-        "failure_time_s": failure_time(t, np.where(ok, err, 0.0), sat, m, rate),
-    }
+    return follower_metrics_many(t, np.asarray(err, dtype=float)[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
 
 
 def follower_metrics_many(
@@ -312,41 +272,43 @@ def follower_metrics_many(
     ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
     out: list[dict[str, Any]] = []
     last = t >= t[-1] - m.last_window + 0.5 / rate
+    n = err.shape[1]
     for start in range(0, err.shape[0], block):
         e = np.ascontiguousarray(err[start:start + block], dtype=float)
         sa = np.ascontiguousarray(sat[start:start + block], dtype=bool)
-        finite = np.all(np.isfinite(e), axis=1)
-        rms_all = np.sqrt(_row_means(e ** 2))
-        e_last = e[:, last]
-        rms_last, max_last = np.sqrt(_row_means(e_last ** 2)), np.max(e_last, axis=1)
+        ok = np.isfinite(e)
+        e = np.where(ok, e, 0.0)  # gaps add nothing to the sums and are not counted
+        n_all, n_last = np.sum(ok, axis=1), np.sum(ok[:, last], axis=1)
+        rms_all = np.sqrt(_row_sums(e ** 2) / np.maximum(n_all, 1))
+        rms_last = np.sqrt(_row_sums(e[:, last] ** 2) / np.maximum(n_last, 1))
+        max_last = np.max(np.where(ok[:, last], e[:, last], -np.inf), axis=1)
+        final = e[np.arange(e.shape[0]), n - 1 - np.argmax(ok[:, ::-1], axis=1)]
         sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, last], axis=1)
-        fail = failure_times(t, np.where(np.isfinite(e), e, 0.0), sa, m, rate)
+        fail = failure_times(t, e, sa, m, rate)
         for i in range(e.shape[0]):
-            b = start + i
-            wf, wm = np.asarray(weights_final[b], dtype=float), np.asarray(weights_max[b], dtype=float)
-            if not finite[i]:
-                out.append(_follower_metrics_masked(t, e[i], sa[i], wf, wm, m, rate))
-                continue
+            wf, wm = np.asarray(weights_final[start + i], dtype=float), np.asarray(weights_max[start + i], dtype=float)
             out.append({
                 "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
                 "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
-                "rms_error_m": {"all": float(rms_all[i]), "last_10s": float(rms_last[i])},
-                "max_error_m_last_10s": float(max_last[i]),
-                "final_error_m": float(e[i, -1]),
+                "rms_error_m": {"all": float(rms_all[i]) if n_all[i] else None,
+                                "last_10s": float(rms_last[i]) if n_last[i] else None},
+                "max_error_m_last_10s": float(max_last[i]) if n_last[i] else None,
+                "final_error_m": float(final[i]) if n_all[i] else None,
                 "saturation_fraction": {"all": float(sat_all[i]), "last_10s": float(sat_last[i])},
                 "failure_time_s": fail[i],
             })
     return out
 
 
-def _row_means(x: np.ndarray) -> np.ndarray:
+def _row_sums(x: np.ndarray) -> np.ndarray:
     # a sequential sum (cumsum) rather than numpy's pairwise SIMD one, whose rounding depends on
     # where a row starts in memory: a run's metrics are then the same alone and in any batch
-    return np.cumsum(x, axis=1)[:, -1] / x.shape[1]
+    return np.cumsum(x, axis=1)[:, -1]
 
 
 def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> list[float | None]:
-    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once."""
+    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once: the one
+    implementation of the definition."""
     B, n = err.shape
     below = err < m.converged_error
     converged = np.any(below, axis=1)
