@@ -35,7 +35,7 @@ from snpd.sim.camera_model import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
 
-__all__ = ["run_batch", "simulate_group", "group_key", "group_keys", "resolve_engine", "ENGINES"]
+__all__ = ["run_batch", "simulate_group", "group_key", "group_keys", "resolve_engine", "compiled_available", "control_steps", "ENGINES"]
 
 ENGINES = ("auto", "compiled", "numpy")
 # "auto" compiles for at least this many control steps (about 5 s of the numpy engine), and loads
@@ -89,6 +89,16 @@ def _compiled_module():
     return compiled
 
 
+def compiled_available() -> bool:
+    """Whether the compiled engine can run here (numba installed)."""
+    return _compiled_module() is not None
+
+
+def control_steps(scenarios: Sequence[Scenario]) -> int:
+    """The work of some runs: their control steps in all."""
+    return sum(int(round(s.duration * s.camera.rate)) for s in scenarios)
+
+
 def resolve_engine(engine: str, steps: int = 0) -> str:
     """The engine ``engine`` stands for, for ``steps`` control steps of work: "compiled" or "numpy".
     Raises :class:`ParameterError` for an unknown engine or "compiled" without numba."""
@@ -119,18 +129,14 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engin
     keys = set(group_keys(scenarios))
     if len(keys) != 1:
         raise ParameterError("scenarios", len(keys), "must share everything but per-run parameters (one group)")
-    return _simulate(scenarios, record, engine)
-
-
-def _steps(scenarios: Sequence[Scenario]) -> int:
-    return sum(int(round(s.duration * s.camera.rate)) for s in scenarios)
+    return _simulate(scenarios, record, resolve_engine(engine, control_steps(scenarios)))
 
 
 def _simulate(scenarios: Sequence[Scenario], record: str, engine: str) -> dict[str, np.ndarray]:
+    """One group on a resolved engine ("compiled" or "numpy")."""
     s0 = scenarios[0]
     if s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
-    engine = resolve_engine(engine, _steps(scenarios))
     if engine == "compiled" and (record != "metrics" or s0.controller.leader_velocity != "commanded"):
         engine = "numpy"  # what the compiled engine does not do
     path = make_path(s0.path)
@@ -182,7 +188,7 @@ def run_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000, engine: st
         else:
             groups.setdefault(key, []).append(i)
     # one decision for all the work, so that "auto" does not switch engines between groups
-    engine = resolve_engine(engine, _steps([scenarios[i] for idx in groups.values() for i in idx]))
+    engine = resolve_engine(engine, control_steps([scenarios[i] for idx in groups.values() for i in idx]))
     for idx in groups.values():
         for start in range(0, len(idx), max_batch):
             chunk = idx[start:start + max_batch]

@@ -35,7 +35,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from snpd.config import ConfigError
-    from snpd.batch import resolve_engine
+    from snpd.batch import compiled_available, control_steps, resolve_engine
     from snpd.errors import ParameterError
     from snpd.sweep import PRESETS, expand, load_sweep, run_sweep
     from snpd.sweep_report import aggregate, plot_sweep, read_results, write_aggregate
@@ -51,7 +51,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/sweep-{name}")
     runs, scenarios = expand(spec)  # validates every run before anything starts
     try:
-        engine = resolve_engine(args.engine, sum(int(round(s.duration * s.camera.rate)) for s in scenarios))
+        engine = resolve_engine(args.engine, control_steps(scenarios))
     except ParameterError as exc:
         raise ConfigError("--engine", exc.value, exc.reason) from exc
     if args.scheduler:
@@ -60,7 +60,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         where = f"{args.workers} thread(s)" if engine == "compiled" else f"{args.workers} worker process(es)"
     print(f"snpd sweep: {len(runs)} runs ({len(runs) // len(spec.seeds)} points x {len(spec.seeds)} seeds), "
           f"{scenarios[0].duration:g} s each, {engine} engine on {where} -> {out}")
-    if args.engine == "auto" and engine == "numpy" and resolve_engine("auto", 10**12) == "numpy":
+    if args.engine == "auto" and not compiled_available():
         print("  (numba is not installed: pip install 'snpd[fast]' for the compiled engine, about 10x faster)")
     results = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
                         chunk_size=args.chunk, progress=not args.no_progress, engine=engine,

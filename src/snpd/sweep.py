@@ -40,7 +40,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 import yaml
 
-from snpd.batch import resolve_engine, run_batch
+from snpd.batch import control_steps, resolve_engine, run_batch
 from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict
 from snpd.errors import ParameterError
 from snpd.experiment import Scenario
@@ -286,7 +286,7 @@ def run_sweep(
     """
     runs, scenarios = expanded or expand(spec)
     try:  # decided (and checked) before anything is written
-        engine = resolve_engine(engine, sum(int(round(s.duration * s.camera.rate)) for s in scenarios))
+        engine = resolve_engine(engine, control_steps(scenarios))
     except ParameterError as exc:
         raise ConfigError("--engine", exc.value, exc.reason) from exc
     out = Path(out_dir)

@@ -347,10 +347,10 @@ def simulate_compiled(
         if slip is not None:
             slips[k] = np.asarray(slip(t), dtype=float)
     h = dt / robot.substeps
-    lag = np.ascontiguousarray(np.stack(lag_factors(tau, h), axis=-1))
-    track, leader_cs = _leader_tracks(lead0, path_cmd, slips, np.ascontiguousarray(np.stack(lag_factors(taus, h), axis=-1)),
-                                      h, robot.substeps, robot.wheel_radius, robot.wheel_separation,
-                                      robot.command_resolution, robot.v_max, robot.w_max)
+    lags = np.ascontiguousarray(np.stack(lag_factors(taus, h), axis=-1))  # per distinct wheel lag
+    track, leader_cs = _leader_tracks(lead0, path_cmd, slips, lags, h, robot.substeps, robot.wheel_radius,
+                                      robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max)
+    lag = lags[leader_of_run]
     valid = np.zeros((B, n_steps), dtype=bool)
     sat = np.zeros((B, n_steps, F), dtype=bool)
     err = np.empty((B, n_steps, F))
