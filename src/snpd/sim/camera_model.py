@@ -121,10 +121,11 @@ class BatchModelCamera:
             self._sigma = self.sigmas(n_robots)
             self._noisy = np.full((self._size,) + true_poses.shape, np.nan)
             self._kept = np.zeros((self._size, len(self.params)), dtype=bool)
-        per_frame = np.uint64(draws_per_frame(n_robots))
+            self._per_frame = np.uint64(draws_per_frame(n_robots))
+            self._draws = np.arange(3 * n_robots, dtype=np.uint64)  # a frame's normals
+        per_frame = self._per_frame
         kk = np.full(1, k, dtype=np.uint64)  # arrays: numpy wraps them silently
-        m = np.arange(3 * n_robots, dtype=np.uint64)
-        z = normal(self.keys[:, None], draw_index(kk, per_frame, m)).reshape(B, n_robots, 3)
+        z = normal(self.keys[:, None], draw_index(kk, per_frame, self._draws)).reshape(B, n_robots, 3)
         noisy = true_poses + self._sigma * z
         noisy[..., 2] = wrap_heading(noisy[..., 2])
         self._noisy[k % self._size] = noisy
