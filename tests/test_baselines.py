@@ -1,13 +1,13 @@
-"""Baseline controllers (snpd.baselines): hand-computed steps, invariants, batch = single."""
+"""Baseline controllers (snpd.control.baselines): hand-computed steps, invariants, batch = single."""
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from snpd.baselines import SNPID, FixedPD, GradientNeuronPD
+from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import SNPD
+from snpd.control.neuron import SNPD
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 

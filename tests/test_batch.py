@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from snpd.batch import group_key, run_batch, simulate_group
-from snpd.config import scenario_from_dict
-from snpd.experiment import run_scenario, summarize
+from snpd.experiments.batch import group_key, run_batch, simulate_group
+from snpd.experiments.config import scenario_from_dict
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import summarize
 
 
 def varied_scenarios(n, duration=6.0):
@@ -57,7 +58,7 @@ def test_batch_summaries_of_a_chain_match_single_summaries():
 def test_group_keys_share_work_but_not_results():
     from dataclasses import replace
 
-    from snpd.batch import group_keys
+    from snpd.experiments.batch import group_keys
 
     base = scenario_from_dict({"duration": 5.0})
     fresh = [scenario_from_dict({"duration": 5.0, "seed": 3}), scenario_from_dict({"duration": 6.0})]

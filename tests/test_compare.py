@@ -8,13 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from snpd import cli_compare
-from snpd.baselines import FixedPD
-from snpd.compare import CONTROLLERS, aggregate, compare, run_metrics, settling_time, simulate_seeds
+from snpd.cli import compare as cli_compare
+from snpd.control.baselines import FixedPD
+from snpd.experiments.compare import CONTROLLERS, aggregate, compare, run_metrics, settling_time, simulate_seeds
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario, run_scenario
-from snpd.formation import FormationController
-from snpd.sweep_report import t_quantile
+from snpd.experiments.build import run_scenario
+from snpd.experiments.scenario import Scenario
+from snpd.control.formation import FormationController
+from snpd.report.sweep_figures import t_quantile
 
 SHORT = Scenario(duration=6.0)
 

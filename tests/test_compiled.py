@@ -8,10 +8,11 @@ import pytest
 numba = pytest.importorskip("numba")
 
 from snpd import elementwise  # noqa: E402
-from snpd.batch import resolve_engine, run_batch, simulate_group  # noqa: E402
-from snpd.config import scenario_from_dict  # noqa: E402
+from snpd.experiments.batch import resolve_engine, run_batch, simulate_group  # noqa: E402
+from snpd.experiments.config import scenario_from_dict  # noqa: E402
 from snpd.errors import ParameterError  # noqa: E402
-from snpd.experiment import run_scenario, summarize  # noqa: E402
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import summarize  # noqa: E402
 from snpd.sim import compiled, noise  # noqa: E402
 
 from test_batch import varied_scenarios  # noqa: E402
@@ -76,7 +77,7 @@ def test_engine_choice_and_errors(monkeypatch):
     with pytest.raises(ParameterError) as info:
         resolve_engine("fortran")
     assert info.value.name == "engine" and info.value.value == "fortran"
-    monkeypatch.setattr("snpd.batch._compiled_module", lambda: None)
+    monkeypatch.setattr("snpd.experiments.batch._compiled_module", lambda: None)
     assert resolve_engine("auto", 10**8) == "numpy"
     with pytest.raises(ParameterError, match="numba"):
         resolve_engine("compiled")
@@ -148,8 +149,8 @@ def test_unwritable_cache_compiles_without_caching(tmp_path):
     blocker.write_text("not a folder")
     pycache = Path(compiled.__file__).parent / "__pycache__"
     before = set(pycache.glob("*.nbi")) if pycache.is_dir() else set()
-    code = ("from dataclasses import replace; from snpd.config import scenario_from_dict; "
-            "from snpd.batch import simulate_group; "
+    code = ("from dataclasses import replace; from snpd.experiments.config import scenario_from_dict; "
+            "from snpd.experiments.batch import simulate_group; "
             "r = simulate_group([replace(scenario_from_dict({'duration': 1.0}), seed=i) for i in range(2)], engine='compiled'); "
             "print(r['error_norm'].shape)")
     env = {**os.environ, "SNPD_CACHE_DIR": str(blocker / "cache")}

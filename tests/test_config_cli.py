@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from snpd.cli import main
-from snpd.config import ConfigError, dump_yaml, load_scenario, scenario_from_dict
-from snpd.experiment import Scenario
+from snpd.experiments.config import ConfigError, dump_yaml, load_scenario, scenario_from_dict
+from snpd.experiments.scenario import Scenario
 
 
 def test_defaults_are_the_papers():

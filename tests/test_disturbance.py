@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from snpd.cli import main
-from snpd.config import ConfigError, scenario_from_dict
-from snpd.disturbance import run_disturbance
-from snpd.experiment import run_scenario
+from snpd.experiments.config import ConfigError, scenario_from_dict
+from snpd.experiments.disturbance import run_disturbance
+from snpd.experiments.build import run_scenario
 
 SLIP = {"robot": 1, "wheel": "right", "start": 12.0, "duration": 3.0, "slip": 1.0}
 

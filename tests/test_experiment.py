@@ -5,8 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from snpd.config import scenario_from_dict
-from snpd.experiment import Metrics, failure_time, failure_times, read_timeseries, run_scenario, summarize, write_run
+from snpd.experiments.config import scenario_from_dict
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import Metrics, failure_time, failure_times, summarize
+from snpd.experiments.records import read_timeseries, write_run
 
 NOISE_FREE = {"camera": {"noise_xy": 0.0, "noise_theta": 0.0, "drop_probability": 0.0}}
 

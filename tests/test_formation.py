@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.formation import (
+from snpd.control.formation import (
     ControllerParams,
     FormationController,
     Limits,

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
-from snpd.batch import simulate_group
-from snpd.config import ConfigError, scenario_from_dict
+from snpd.experiments.batch import simulate_group
+from snpd.experiments.config import ConfigError, scenario_from_dict
 from snpd.errors import ParameterError
-from snpd.experiment import follower_starts, formation_of, run_scenario, summarize
-from snpd.shapes import Formation, ReferenceSchedule, preset, smoothstep
+from snpd.experiments.build import follower_starts, formation_of, run_scenario
+from snpd.experiments.metrics import summarize
+from snpd.control.shapes import Formation, ReferenceSchedule, preset, smoothstep
 
 WEDGE_EIGHT = {
     "duration": 120.0,
@@ -104,7 +105,7 @@ def test_chain_reports_error_growth():
 def test_chain_follower_is_measured_against_its_own_leader():
     s = scenario_from_dict({"duration": 2.0, "formation": {"shape": "column", "followers": 2, "spacing": 0.6, "chain": True}})
     series = run_scenario(s)
-    from snpd.formation import offset_point, relative_pose
+    from snpd.control.formation import offset_point, relative_pose
 
     xh, yh = offset_point(relative_pose(series["follower_pose"][:, 0], series["follower_pose"][:, 1]), 0.1)
     np.testing.assert_allclose(series["e_x_true"][:, 1], -0.6 - xh, atol=1e-12)
@@ -127,7 +128,7 @@ def test_wedge_of_four_with_the_rendered_camera():
     pytest.importorskip("apriltag")
     from pathlib import Path
 
-    from snpd.config import load_scenario
+    from snpd.experiments.config import load_scenario
 
     s = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "wedge_rendered.yaml")
     assert s.camera_kind == "render" and formation_of(s).n == 4

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import SNPD, ekf_update, neuron_inputs, neuron_output
+from snpd.control.neuron import SNPD, ekf_update, neuron_inputs, neuron_output
 
 PAPER = dict(R=1e-3, eta=0.1, lam=1e-3, P0=np.eye(2), Q=0.01 * np.eye(2), w0=(0.0, 0.0))
 
@@ -89,7 +89,7 @@ def test_functional_core_pieces():
 
 def test_n_weight_form_agrees_with_the_two_weight_components():
     # the SNPID baseline's n-weight form of eqs (9)-(11) against the components every SNPD uses
-    from snpd.neuron import _ekf_update_n
+    from snpd.control.neuron import _ekf_update_n
 
     rng = np.random.default_rng(3)
     A = rng.normal(size=(50, 2, 2))

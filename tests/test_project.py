@@ -21,36 +21,39 @@ def test_readme_begins_with_two_commands_and_ci_runs_the_test_one():
     assert ci[-1] == cmds[1]
 
 
-# layer order of DESIGN.md: a module may import only modules at its own level or below
-# cli sits on top: it dispatches to every command, the ROS bringup included (which starts the
-# nodes as processes); the ROS nodes never import it
-LAYERS = ["errors", "elementwise", "neuron", "baselines", "formation", "shapes", "vision", "sim", "experiment", "batch", "report", "sweep_report", "config", "reproduce", "compare", "disturbance", "sweep", "ros", "cli"]
-CORE = {"neuron", "formation", "vision", "sim"}
+# layer order of DESIGN.md, bottom to top: the folder tree is the layering. A package may import
+# only its own level or below. cli sits on top: it dispatches to every command, the ROS bringup
+# included (which starts the nodes as processes); the ROS nodes never import it.
+LAYERS = ["errors", "elementwise", "checks", "control", "vision", "sim", "report", "experiments", "ros", "cli"]
+CORE = {"errors", "elementwise", "checks", "control", "vision", "sim"}
 
 
 def _layer(module: str) -> str:
-    part = module.split(".")[1] if module.startswith("snpd.") else module
-    return {"cli_vision": "cli", "cli_ros": "cli", "cli_compare": "cli"}.get(part, part)
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "errors"  # snpd/__init__ holds only the version
+
+
+def test_every_module_sits_in_a_layer():
+    top = {p.stem if p.is_file() else p.name for p in SRC.iterdir() if p.name != "__pycache__" and p.name != "__init__.py"}
+    assert top == set(LAYERS), f"top-level modules and packages {sorted(top)} against the layers {LAYERS}"
 
 
 def test_import_layering():
     for py in SRC.rglob("*.py"):
         rel = py.relative_to(SRC.parent).with_suffix("")
         mod = ".".join(rel.parts)
-        own = _layer(mod) if mod != "snpd.__init__" else "errors"
-        if own not in LAYERS:
-            continue
+        own = _layer(mod)
         for node in ast.walk(ast.parse(py.read_text())):
             names = []
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names if node.module == "snpd"]
             for name in names:
                 if own in CORE:
                     assert not name.startswith(("matplotlib", "rclpy")), f"{mod} imports {name}"
-                if name.startswith("snpd."):
-                    dep = _layer(name)
+                if name.startswith("snpd.") or name == "snpd":
+                    dep = _layer(name) if name != "snpd" else "errors"
                     assert LAYERS.index(dep) <= LAYERS.index(own), f"{mod} imports {name} from above"
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from snpd.errors import ParameterError
-from snpd.sim.camera_model import CameraModelParams, ModelCamera
+from snpd.sim.measurement import CameraModelParams, ModelCamera
 from snpd.sim.paths import Circle, FigureEight, Straight, VelocityProfile, Waypoints, make_path
-from snpd.formation import wrap_angle
+from snpd.control.formation import wrap_angle
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
 IDEAL = TurtleBot3Params(wheel_time_constant=0.0, command_resolution=0.0, substeps=1)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import yaml
 
-from snpd.batch import run_batch
+from snpd.experiments.batch import run_batch
 from snpd.cli import main
-from snpd.config import ConfigError, scenario_from_dict
-from snpd.sweep import PRESETS, expand, flatten_summary, load_sweep, run_sweep
-from snpd.sweep_report import aggregate, read_results, t_quantile
+from snpd.experiments.config import ConfigError, scenario_from_dict
+from snpd.experiments.sweep import PRESETS, expand, flatten_summary, load_sweep, run_sweep
+from snpd.report.sweep_figures import aggregate, read_results, t_quantile
 
 SMALL = {
     "base": {"duration": 3.0},

@@ -31,7 +31,7 @@ def true_formation_error(data, settings):
     follower's offset point from its reference, from a recording (:func:`snpd.ros.analyze.read_bag`)."""
     import numpy as np
 
-    from snpd.formation import offset_point, relative_pose
+    from snpd.control.formation import offset_point, relative_pose
 
     lead, fol = data["truth"][settings.ros.leader], data["truth"][settings.ros.followers[0]]
     n = min(len(lead), len(fol))

@@ -11,7 +11,7 @@ pytest.importorskip("rclpy")
 
 from ros_helpers import wait_first_control_step  # noqa: E402
 
-from snpd.config import ConfigError  # noqa: E402
+from snpd.experiments.config import ConfigError  # noqa: E402
 from snpd.ros.analyze import read_bag  # noqa: E402
 from snpd.ros.bringup import Graph, graph_nodes, node_env, write_resolved_config  # noqa: E402
 from snpd.ros.settings import load_settings, settings_from_dict  # noqa: E402
@@ -60,7 +60,7 @@ def test_chain_holds_and_switches_on_the_formation_topic(tmp_path, ros_env):
     log = (tmp_path / "formation_controller.log").read_text()
     assert "formation switch" in log
     data = read_bag(bag, settings)
-    from snpd.formation import offset_point, relative_pose
+    from snpd.control.formation import offset_point, relative_pose
 
     truth = {n: data["truth"][n] for n in ("tb3_0", "tb3_1", "tb3_2")}
     n = min(len(v) for v in truth.values())

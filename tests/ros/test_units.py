@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from snpd.config import ConfigError
+from snpd.experiments.config import ConfigError
 from snpd.ros.images import BadInput, image_array, intrinsics_from_fields
 from snpd.ros.safety import PoseGate, RateLimitedLog, is_stale
 from snpd.ros.settings import flatten, ros_params_from_dict, settings_from_dict, unflatten

@@ -9,8 +9,8 @@ import yaml
 
 pytest.importorskip("cv2")
 
-from snpd.config import ConfigError  # noqa: E402
-from snpd.experiment import RENDER_DEFAULTS, Scenario  # noqa: E402
+from snpd.experiments.config import ConfigError  # noqa: E402
+from snpd.experiments.scenario import RENDER_DEFAULTS, Scenario  # noqa: E402
 from snpd.ros.settings import load_settings, resolved_dict, settings_from_dict  # noqa: E402
 from snpd.ros.vision_plugins import make_locate, make_render  # noqa: E402
 from snpd.vision import wrap_angle  # noqa: E402

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from snpd import cli_vision
+from snpd.cli import vision as cli_vision
 from snpd.sim.render import OverheadRenderer, RenderOptions
 from snpd.vision import RobotTag, TagMount, wrap_angle
 

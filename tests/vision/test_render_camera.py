@@ -103,7 +103,7 @@ def test_fast_enough(cam2):
 
 
 def test_closed_loop_runs_with_rendered_camera():
-    from snpd.formation import FormationController
+    from snpd.control.formation import FormationController
     from snpd.sim.loop import run_formation
     from snpd.sim.paths import Circle
 

@@ -4,7 +4,7 @@ Reads the bag with ``rosbags`` (no rclpy needed) and rebuilds the series dict of
 :func:`snpd.sim.loop.run_formation`, one row per message on the first follower's
 ``formation_state`` (control steps and safety zeros), other followers zero-order held onto those
 rows. What a real recording lacks is NaN: without ``/<robot>/ground_truth`` (only the twin has it)
-the true poses and errors are NaN and :func:`snpd.experiment.summarize` uses the measured errors.
+the true poses and errors are NaN and :func:`snpd.experiments.metrics.summarize` uses the measured errors.
 Also reports the graph's latency, from a pose's arrival at the recorder to the arrival of the
 ``cmd_vel`` computed from it (median, p99), and, when ``/camera/image_raw`` was recorded (render
 mode, or a real camera), from an image's arrival to the arrival of the ``cmd_vel`` computed from it
@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from snpd.config import ConfigError
-from snpd.experiment import summarize, write_run
-from snpd.formation import offset_point, relative_pose
-from snpd.report import write_figures
+from snpd.experiments.config import ConfigError
+from snpd.experiments.metrics import summarize
+from snpd.experiments.records import write_run
+from snpd.control.formation import offset_point, relative_pose
+from snpd.report.figures import write_figures
 from snpd.ros.settings import Settings, load_settings
 from snpd.ros.state_layout import STATE_FIELDS  # no ROS import: analysis runs anywhere
 

@@ -1,4 +1,4 @@
-"""``formation_controller``: poses -> ``/<follower>/cmd_vel`` through :class:`snpd.formation.FormationController`.
+"""``formation_controller``: poses -> ``/<follower>/cmd_vel`` through :class:`snpd.control.formation.FormationController`.
 
 Subscribes ``/<robot>/pose`` (PoseStamped, frame ``world``) for the leader and every follower and,
 with ``controller.leader_velocity: commanded``, the leader's ``cmd_vel`` (feedforward). One control
@@ -6,7 +6,7 @@ step per follower whenever a new follower pose pairs with a leader pose of the s
 Publishes ``/<follower>/cmd_vel`` (``ros.cmd_vel_type``) and ``/<follower>/formation_state``
 (layout in :mod:`snpd.ros.conversions`).
 
-Formations (``formation`` in the config, :mod:`snpd.shapes`): each follower pairs with its own
+Formations (``formation`` in the config, :mod:`snpd.control.shapes`): each follower pairs with its own
 leader's pose (the lead robot or another follower) and, behind a follower, takes the command last
 sent to that follower as its feedforward. The references follow the config's
 ``formation_switches`` (times from the controller's start), and a JSON message on ``/formation``
@@ -28,9 +28,9 @@ from dataclasses import replace
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from snpd.experiment import schedule_of
-from snpd.formation import FormationController, saturate
-from snpd.shapes import ReferenceSchedule
+from snpd.experiments.build import schedule_of
+from snpd.control.formation import FormationController, saturate
+from snpd.control.shapes import ReferenceSchedule
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, flush_wait, run_node
 from snpd.ros.safety import PoseGate, is_stale
@@ -125,7 +125,7 @@ class FormationControllerNode(SnpdNode):
     def _on_formation(self, msg) -> None:
         import json
 
-        from snpd.shapes import formation_from_spec
+        from snpd.control.shapes import formation_from_spec
 
         try:
             spec = json.loads(msg.data)

@@ -19,7 +19,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from snpd.config import ConfigError, merge, read_config_file
+from snpd.experiments.config import ConfigError, merge, read_config_file
 from snpd.errors import ParameterError
 from snpd.ros.safety import RateLimitedLog
 from snpd.ros.settings import Settings, flatten, resolved_dict, settings_from_dict, unflatten

@@ -1,7 +1,7 @@
 """The ``ros:`` section of the config file, and config <-> ROS parameters. No rclpy import.
 
 One YAML file configures the CLI and every node: the scenario keys (validated by
-:func:`snpd.config.scenario_from_dict`), a ``ros:`` mapping validated here by
+:func:`snpd.experiments.config.scenario_from_dict`), a ``ros:`` mapping validated here by
 :func:`ros_params_from_dict`, and an optional ``vision:`` mapping for the localizer (the keys of
 ``snpd locate --config``; validated by :func:`snpd.ros.vision_plugins.check_vision`, which imports
 snpd.vision only when the section is present). The scenario's own top-level ``camera:`` is the
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict, scenario_to_dict
-from snpd.experiment import Scenario
+from snpd.experiments.config import ConfigError, merge, read_config_file, scenario_from_dict, scenario_to_dict
+from snpd.experiments.scenario import Scenario
 
 __all__ = [
     "RosParams",
@@ -162,7 +162,7 @@ class Settings:
         match ``ros.followers``."""
         import numpy as np
 
-        from snpd.experiment import formation_of
+        from snpd.experiments.build import formation_of
 
         n = len(self.ros.followers)
         if self.scenario.formation is not None:
@@ -180,7 +180,7 @@ class Settings:
     def leader_of(self) -> dict[str, str]:
         """Each follower's leader, by namespace (the formation's chains and trees; without a
         formation every follower follows the lead robot)."""
-        from snpd.experiment import formation_of
+        from snpd.experiments.build import formation_of
 
         r = self.ros
         names = [r.leader, *r.followers]

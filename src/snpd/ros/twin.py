@@ -7,7 +7,7 @@ odometry). Like the real robot it has no command timeout. Publishes per robot:
 * ``/<robot>/odom`` (nav_msgs/Odometry from the wheel encoders) at ``ros.odom_rate``;
 * ``/<robot>/ground_truth`` (PoseStamped, frame ``world``) every camera frame, stamped at exposure;
 * camera, by ``camera_kind``: ``model`` — ``/<robot>/pose`` straight from
-  :class:`snpd.sim.camera_model.ModelCamera` (noise, ``latency_frames`` delay, dropped frames),
+  :class:`snpd.sim.measurement.ModelCamera` (noise, ``latency_frames`` delay, dropped frames),
   stamped with the exposure time, standing in for camera + localizer; ``render`` —
   ``/camera/image_raw`` (mono8, or rgb8 for colour frames; sensor-data QoS) + ``/camera/camera_info``
   from the ``ros.renderer`` plug-in (default :func:`snpd.ros.vision_plugins.make_render`)
@@ -16,7 +16,7 @@ odometry). Like the real robot it has no command timeout. Publishes per robot:
   poses over the last frame period (motion blur). Each frame is rendered at its exposure time and
   published ``camera.latency_frames - 1`` periods later (66.7 ms by default), stamped with the
   exposure time, for the ``localizer`` node to turn into poses. ``latency_frames`` (3) is the budget
-  of the whole loop from exposure to the wheels (:mod:`snpd.sim.camera_model`): about two frames of
+  of the whole loop from exposure to the wheels (:mod:`snpd.sim.measurement`): about two frames of
   camera glass-to-host latency plus one for detection, transport and the firmware. In model mode the
   twin applies all three; here the last one is spent for real by the localizer (detection, 13 ms)
   and the middleware, so the loop delay matches the model's.
@@ -31,11 +31,11 @@ from collections import deque
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from snpd.formation import world_pose
+from snpd.control.formation import world_pose
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
-from snpd.experiment import follower_starts
-from snpd.sim.camera_model import ModelCamera
+from snpd.experiments.build import follower_starts
+from snpd.sim.measurement import ModelCamera
 from snpd.sim.paths import make_path
 from snpd.sim.turtlebot3 import TurtleBot3, body_velocity
 
@@ -44,7 +44,7 @@ __all__ = ["TwinNode", "initial_poses", "main"]
 
 def initial_poses(settings) -> np.ndarray:
     """World start poses ``(1 + n_followers, 3)``: the leader at its path's start, followers at
-    ``follower_initial`` (leader frame) — the same placement as :func:`snpd.experiment.run_scenario`."""
+    ``follower_initial`` (leader frame) — the same placement as :func:`snpd.experiments.build.run_scenario`."""
     s = settings.scenario
     lead = np.asarray(make_path(s.path, settings.base_dir).initial_pose, dtype=float)
     rel = follower_starts(s) if s.formation is not None else np.atleast_2d(np.asarray(s.follower_initial, dtype=float))

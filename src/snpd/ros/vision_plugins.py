@@ -27,7 +27,7 @@ Imported only when needed (the localizer, the twin in render mode, and settings 
 
 Without a ``vision:`` section the localizer works only with ``camera_kind: render`` and then sees
 the twin's camera exactly as ``snpd reproduce --camera render`` does (``RENDER_DEFAULTS`` of
-:mod:`snpd.experiment`, the scenario's ``render:`` options): camera-to-world calibrated from 30
+:mod:`snpd.experiments`, the scenario's ``render:`` options): camera-to-world calibrated from 30
 rendered frames of the empty floor with its reference tag (``render.world_from_camera: calibrate``,
 the default; ``true`` or a 4x4 matrix as there), detector and checks from ``render:``.
 """
@@ -39,7 +39,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from snpd.config import ConfigError
+from snpd.experiments.config import ConfigError
 from snpd.errors import ParameterError
 from snpd.ros.images import Intrinsics, intrinsics_from_fields
 from snpd.sim.render import OverheadRenderer, RenderOptions

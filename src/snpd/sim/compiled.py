@@ -1,8 +1,8 @@
 """The lockstep batch simulator, compiled: :func:`snpd.sim.loop.simulate` fused per run with numba.
 
 Not a second implementation of the math: the kernel below calls the component functions of
-:mod:`snpd.neuron` (eqs 8-11), :mod:`snpd.formation` (eqs 1, 2, 4, saturation),
-:mod:`snpd.sim.turtlebot3` (firmware, wheels, exact lag, quadrature) and :mod:`snpd.sim.camera_model`
+:mod:`snpd.control.neuron` (eqs 8-11), :mod:`snpd.control.formation` (eqs 1, 2, 4, saturation),
+:mod:`snpd.sim.turtlebot3` (firmware, wheels, exact lag, quadrature) and :mod:`snpd.sim.measurement`
 / :mod:`snpd.sim.noise` (noise, drops), which numba compiles for scalars (``register_jitable``).
 What is written here is only the loop: the order of a control step of :func:`~snpd.sim.loop.simulate`
 (camera, leader command, controller on a delivered frame, hold, metrics, robots), for one run at a
@@ -11,7 +11,7 @@ gives the numpy loop's metrics to the last bit (both call the same libm; on a pl
 own SIMD functions are used, expect agreement to round-off).
 
 The lead robot's path commands are the same in every run, so its trajectory is computed once per
-distinct wheel lag and shared. Supports what :func:`snpd.batch.simulate_group`
+distinct wheel lag and shared. Supports what :func:`snpd.experiments.batch.simulate_group`
 needs: ``record="metrics"``, the model camera, the commanded leader velocity, formations with any
 parents, reference schedules and wheel slip.
 """
@@ -29,13 +29,14 @@ import numpy as np
 from numba import types
 from numba.extending import overload, register_jitable
 
-from snpd import elementwise, formation, neuron
-from snpd.formation import (
+from snpd import elementwise
+from snpd.control import formation, neuron
+from snpd.control.formation import (
     FormationController, command_components, offset_components, relative_components, rotated_components, saturate_components,
 )
-from snpd.neuron import ekf_components, pd_output
-from snpd.sim import camera_model, noise, turtlebot3
-from snpd.sim.camera_model import BatchModelCamera, draw_index, draws_per_frame, kept_frame
+from snpd.control.neuron import ekf_components, pd_output
+from snpd.sim import measurement, noise, turtlebot3
+from snpd.sim.measurement import BatchModelCamera, draw_index, draws_per_frame, kept_frame
 from snpd.sim.noise import normal
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import (
@@ -88,7 +89,7 @@ for _fn in (
     formation.offset_components, formation.command_components, formation.saturate_components,
     turtlebot3.quantize, turtlebot3.firmware_command, turtlebot3.wheel_components, turtlebot3.body_components,
     turtlebot3.integrate_components, turtlebot3.wrap_heading, noise.mix64, noise.uniform, noise.quantile_central, noise.quantile_tail, noise.normal,
-    camera_model.draws_per_frame, camera_model.draw_index, camera_model.kept_frame,
+    measurement.draws_per_frame, measurement.draw_index, measurement.kept_frame,
 ):
     register_jitable(error_model="numpy")(_fn)  # no zero-division checks: inf and NaN as numpy
 
@@ -102,7 +103,7 @@ def cache_dir() -> Path:
     base = os.environ.get("SNPD_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "snpd")
     digest = hashlib.sha256(numba.__version__.encode())
-    for module in (elementwise, neuron, formation, turtlebot3, noise, camera_model, sys.modules[__name__]):
+    for module in (elementwise, neuron, formation, turtlebot3, noise, measurement, sys.modules[__name__]):
         digest.update(Path(module.__file__).read_bytes())
     return Path(base) / f"numba-{digest.hexdigest()[:16]}"
 
@@ -146,7 +147,7 @@ def set_threads(n: int) -> None:
 
 @numba.njit(inline="always", error_model="numpy")
 def _neuron_step(s, prm, e):
-    """One SNPD step (as :meth:`snpd.neuron.SNPD.step`) on its state ``s`` = w1, w2, P11, P12, P21,
+    """One SNPD step (as :meth:`snpd.control.neuron.SNPD.step`) on its state ``s`` = w1, w2, P11, P12, P21,
     P22, e(k-1), started and its parameters ``prm`` = (state at start), R, eta, lam, Q; returns u(k)."""
     e_prev = s[6] if s[7] != 0.0 else e  # no derivative kick on the first step
     x2 = e - e_prev

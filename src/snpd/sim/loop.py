@@ -21,8 +21,8 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from snpd.formation import FormationController, offset_point, relative_pose
-from snpd.sim.camera_model import ModelCamera
+from snpd.control.formation import FormationController, offset_point, relative_pose
+from snpd.sim.measurement import ModelCamera
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 

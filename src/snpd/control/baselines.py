@@ -1,10 +1,10 @@
-"""Baseline controllers to compare the SNPD against, with the interface of :class:`snpd.neuron.SNPD`.
+"""Baseline controllers to compare the SNPD against, with the interface of :class:`snpd.control.neuron.SNPD`.
 
-Each class is a drop-in "neuron" for :class:`snpd.formation.FormationController`: it offers
+Each class is a drop-in "neuron" for :class:`snpd.control.formation.FormationController`: it offers
 ``step(e, active=None) -> u``, ``reset()``, the gains ``w`` with shape ``B + (2,)`` = (P gain, D
 gain), a covariance ``P`` with shape ``B + (2, 2)`` (zeros where there is none), and the initial
 values ``w0``, ``P0``. Batch dimensions, the first-step rule and the ``active`` mask behave exactly
-as in :class:`~snpd.neuron.SNPD`: on the first step ``e(k-1) := e(k)`` (no derivative kick), and
+as in :class:`~snpd.control.neuron.SNPD`: on the first step ``e(k-1) := e(k)`` (no derivative kick), and
 elements outside ``active`` keep their state and return NaN.
 
 * :class:`FixedPD` -- constant gains: ``u(k) = kp e(k) + kd (e(k) - e(k-1))`` (eq 8 with fixed
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import check_psd, ekf_update, neuron_inputs, neuron_output
+from snpd.control.neuron import check_psd, ekf_update, neuron_inputs, neuron_output
 
 __all__ = ["FixedPD", "GradientNeuronPD", "SNPID"]
 
@@ -241,7 +241,7 @@ class SNPID(_TwoInputNeuron):
     Parameters
     ----------
     R, eta, lam : float or array
-        As for :class:`~snpd.neuron.SNPD` (paper: 0.001, 0.1, 0.001).
+        As for :class:`~snpd.control.neuron.SNPD` (paper: 0.001, 0.1, 0.001).
     P0, Q : (3, 3) arrays
         Default ``I`` and ``0.01 I``: the paper's SNPD values extended to the third weight.
     w0 : three values >= 0

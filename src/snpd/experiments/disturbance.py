@@ -20,9 +20,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from snpd.config import dump_yaml  # noqa: E402
+from snpd.experiments.config import dump_yaml  # noqa: E402
 from snpd.errors import ParameterError  # noqa: E402
-from snpd.experiment import Scenario, run_scenario, summarize, write_run  # noqa: E402
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import summarize
+from snpd.experiments.records import write_run
+from snpd.experiments.scenario import Scenario  # noqa: E402
 
 __all__ = ["DEFAULT_DISTURBANCE", "run_disturbance", "disturbance_metrics"]
 

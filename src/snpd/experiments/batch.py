@@ -25,13 +25,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiment import (
-    Scenario, follower_metrics_many, follower_starts, formation_of, run_scenario, run_summary, schedule_of, slip_schedule,
-    string_stability, summarize,
-)
-from snpd.formation import FormationController, NeuronParams, world_pose
-from snpd.neuron import SNPD
-from snpd.sim.camera_model import BatchModelCamera
+from snpd.experiments.build import follower_starts, formation_of, run_scenario, schedule_of, slip_schedule
+from snpd.experiments.metrics import follower_metrics_many, run_summary, string_stability, summarize
+from snpd.experiments.scenario import Scenario
+from snpd.control.formation import FormationController, NeuronParams, world_pose
+from snpd.control.neuron import SNPD
+from snpd.sim.measurement import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
 

@@ -6,13 +6,13 @@ run ``b`` of every controller sees the same camera noise and frame drops. The co
 
 * ``regularized`` -- SNPD, EKF with the scenario's lambda (paper: 0.001);
 * ``unregularized`` -- SNPD, lambda = 0;
-* ``pd_hand`` -- :class:`~snpd.baselines.FixedPD` with :data:`HAND_TUNED` gains (docs/compare.md:
+* ``pd_hand`` -- :class:`~snpd.control.baselines.FixedPD` with :data:`HAND_TUNED` gains (docs/compare.md:
   from the loop's latency, then checked by a small sweep, :func:`tune_fixed_pd`);
 * ``pd_converged`` -- FixedPD with the gains the regularized SNPD ends with in this scenario
   (mean over the seeds of its final weights, per neuron);
-* ``gradient_pd`` -- :class:`~snpd.baselines.GradientNeuronPD`, learning rate
+* ``gradient_pd`` -- :class:`~snpd.control.baselines.GradientNeuronPD`, learning rate
   :data:`GRADIENT_ETA`;
-* ``snpid`` -- :class:`~snpd.baselines.SNPID`, EKF settings of the scenario's neurons.
+* ``snpid`` -- :class:`~snpd.control.baselines.SNPID`, EKF settings of the scenario's neurons.
 
 Metrics of one run (:func:`run_metrics`), on the true formation error norm ``|e|``:
 ``rms_all`` / ``rms_last_10s``; ``max_after_10s`` (largest ``|e|`` from t = 10 s on, after the start
@@ -20,7 +20,7 @@ transient); ``settling_time`` (first time after which ``|e|`` stays under ``metr
 2 cm, to the end of the run; none if it ends above); ``saturation`` (share of steps with a clipped
 command); ``effort`` (mean of ``v^2 + (d w)^2`` over the run, m^2/s^2: the squared speed of the
 offset point); ``variation`` (mean of ``|dv| + d |dw|`` per second, m/s^2: how hard the commands
-chatter); ``failure_time`` (:func:`snpd.experiment.failure_time`). Each is aggregated over seeds
+chatter); ``failure_time`` (:func:`snpd.experiments.metrics.failure_time`). Each is aggregated over seeds
 as mean +- a 95 % Student-t interval (:func:`aggregate`).
 """
 
@@ -34,17 +34,19 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from snpd.baselines import SNPID, FixedPD, GradientNeuronPD
-from snpd.config import dump_yaml
+from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
+from snpd.experiments.config import dump_yaml
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario, run_scenario, summarize, with_lambda
-from snpd.formation import FormationController, world_pose
-from snpd.neuron import SNPD
-from snpd.report import write_figures
-from snpd.sim.camera_model import BatchModelCamera
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import summarize
+from snpd.experiments.scenario import Scenario, with_lambda
+from snpd.control.formation import FormationController, world_pose
+from snpd.control.neuron import SNPD
+from snpd.report.figures import write_figures
+from snpd.sim.measurement import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
-from snpd.sweep_report import t_quantile
+from snpd.report.sweep_figures import t_quantile
 
 __all__ = [
     "CONTROLLERS", "LABELS", "HAND_TUNED", "GRADIENT_ETA", "METRICS", "simulate_seeds", "run_metrics",
@@ -111,7 +113,7 @@ def simulate_seeds(s: Scenario, seeds: Sequence[int], neurons: Callable[[], tupl
     """Full time series of the scenario with each seed, with the neuron pair ``neurons()``.
 
     With the model camera all seeds run in one lockstep batch (the neurons broadcast over it); a
-    run reproduces :func:`snpd.experiment.run_scenario` with that seed. The rendered camera runs
+    run reproduces :func:`snpd.experiments.build.run_scenario` with that seed. The rendered camera runs
     seed by seed.
     """
     seeds = [int(b) for b in seeds]
@@ -143,7 +145,7 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | N
 
 
 def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(metrics of the table, summary of snpd.experiment.summarize)`` of one run (first follower)."""
+    """``(metrics of the table, summary of snpd.experiments.metrics.summarize)`` of one run (first follower)."""
     summary = summarize(series, s)
     t = series["t"]
     err = np.hypot(series["e_x_true"][:, 0], series["e_y_true"][:, 0])

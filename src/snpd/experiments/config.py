@@ -1,4 +1,4 @@
-"""Typed, validated configuration: YAML <-> :class:`~snpd.experiment.Scenario`.
+"""Typed, validated configuration: YAML <-> :class:`~snpd.experiments.scenario.Scenario`.
 
 A YAML file overrides any parameter of the defaults; unknown keys and wrongly typed values are
 rejected with the full key path, before anything runs. Under ``controller``, a ``neuron`` mapping
@@ -17,8 +17,8 @@ from typing import Any
 import yaml
 
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario
-from snpd.formation import NeuronParams
+from snpd.experiments.scenario import Scenario
+from snpd.control.formation import NeuronParams
 
 __all__ = ["ConfigError", "scenario_from_dict", "scenario_to_dict", "load_scenario", "read_config_file", "dump_yaml", "merge"]
 

@@ -544,7 +544,7 @@ class OverheadRenderer:
 
 
 class RenderedCamera:
-    """Camera-in-the-loop measurement with the :class:`snpd.sim.camera_model.ModelCamera` interface.
+    """Camera-in-the-loop measurement with the :class:`snpd.sim.measurement.ModelCamera` interface.
 
     ``detector`` is a :class:`TagDetector` (full-frame search on every frame) or a
     :class:`~snpd.vision.track.TagTracker` (regions of interest; the default of

@@ -1,4 +1,4 @@
-"""``snpd compare``: the SNPD against its baselines over many seeds (see :mod:`snpd.compare`).
+"""``snpd compare``: the SNPD against its baselines over many seeds (see :mod:`snpd.experiments.compare`).
 
 ``register(subparsers)`` adds the subcommand; the handler returns 0, and raises
 :class:`~snpd.errors.ParameterError` on bad input (``snpd.cli.main`` turns it into exit code 2).
@@ -16,8 +16,8 @@ __all__ = ["register", "cmd_compare"]
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from snpd.compare import compare, markdown_table
-    from snpd.config import load_scenario
+    from snpd.experiments.compare import compare, markdown_table
+    from snpd.experiments.config import load_scenario
 
     if not isinstance(args.seeds, int) or args.seeds < 1:
         raise ParameterError("--seeds", args.seeds, "must be an integer >= 1")

@@ -17,7 +17,7 @@ A sweep specification (YAML)::
     seeds: 20                  # seeds 0..19 for every point, or a list of seeds
 
 Every run is ``base`` + one point + one seed; all of them are built and validated before the
-first one starts. Runs are executed in chunks (lockstep batches, :func:`snpd.batch.run_batch`) by
+first one starts. Runs are executed in chunks (lockstep batches, :func:`snpd.experiments.batch.run_batch`) by
 local worker processes or on a Dask cluster; each finished chunk is appended to ``results.csv`` at
 once, so an interrupted sweep keeps what it finished and ``resume`` continues. With the compiled
 engine (:mod:`snpd.sim.compiled`, numba installed) a local sweep runs in this process and the
@@ -40,10 +40,10 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 import yaml
 
-from snpd.batch import control_steps, resolve_engine, run_batch
-from snpd.config import ConfigError, merge, read_config_file, scenario_from_dict
+from snpd.experiments.batch import control_steps, resolve_engine, run_batch
+from snpd.experiments.config import ConfigError, merge, read_config_file, scenario_from_dict
 from snpd.errors import ParameterError
-from snpd.experiment import Scenario
+from snpd.experiments.scenario import Scenario
 
 __all__ = ["SweepSpec", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
 
@@ -279,7 +279,7 @@ def run_sweep(
 
     ``workers`` local processes (1: in this process) or, with the compiled engine, threads of this
     process; or ``scheduler`` the address of a Dask distributed scheduler. ``engine`` is decided
-    once for the whole sweep (:func:`snpd.batch.resolve_engine`). ``chunk_size`` runs per task
+    once for the whole sweep (:func:`snpd.experiments.batch.resolve_engine`). ``chunk_size`` runs per task
     (default 500, 2500 with the compiled engine). ``expanded`` is ``expand(spec)`` if already done.
     Raises :class:`ConfigError` before anything runs if the spec is invalid, or if ``resume`` finds a
     different sweep in ``out_dir``.

@@ -11,9 +11,9 @@ from snpd.errors import ParameterError
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from snpd.config import load_scenario
-    from snpd.reproduce import reproduce
-    from snpd.report import comparison_table
+    from snpd.experiments.config import load_scenario
+    from snpd.experiments.reproduce import reproduce
+    from snpd.report.figures import comparison_table
 
     overrides: dict = {}
     if args.duration is not None:
@@ -34,11 +34,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from snpd.config import ConfigError
-    from snpd.batch import compiled_available, control_steps, resolve_engine
+    from snpd.experiments.config import ConfigError
+    from snpd.experiments.batch import compiled_available, control_steps, resolve_engine
     from snpd.errors import ParameterError
-    from snpd.sweep import PRESETS, expand, load_sweep, run_sweep
-    from snpd.sweep_report import aggregate, plot_sweep, read_results, write_aggregate
+    from snpd.experiments.sweep import PRESETS, expand, load_sweep, run_sweep
+    from snpd.report.sweep_figures import aggregate, plot_sweep, read_results, write_aggregate
 
     if (args.config is None) == (args.preset is None):
         raise ConfigError("--config/--preset", None, "give exactly one of --config FILE or --preset NAME")
@@ -80,8 +80,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_disturbance(args: argparse.Namespace) -> int:
-    from snpd.config import read_config_file, scenario_from_dict, merge
-    from snpd.disturbance import DEFAULT_DURATION, run_disturbance
+    from snpd.experiments.config import read_config_file, scenario_from_dict, merge
+    from snpd.experiments.disturbance import DEFAULT_DURATION, run_disturbance
 
     data = read_config_file(args.config) if args.config else {}
     overrides: dict = {"duration": args.duration or data.get("duration", DEFAULT_DURATION)}
@@ -120,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_cmd_reproduce)
     sw = sub.add_parser(
         "sweep", help="many runs over a grid or random ranges of parameters, in parallel",
-        description="Run a parameter sweep (see snpd.sweep for the YAML format) into a results table, "
+        description="Run a parameter sweep (see snpd.experiments.sweep for the YAML format) into a results table, "
         "aggregated statistics and figures. Results are written as runs finish; --resume continues.",
     )
     sw.add_argument("--config", help="sweep specification (YAML)")
@@ -149,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     di.add_argument("--seed", type=int)
     di.add_argument("--camera", choices=["model", "render"], help="the camera variant's camera (default model)")
     di.set_defaults(func=_cmd_disturbance)
-    from snpd import cli_compare, cli_ros, cli_vision  # none imports rclpy or OpenCV until a command runs
+    from snpd.cli import compare as cli_compare, ros as cli_ros, vision as cli_vision  # none imports rclpy or OpenCV until a command runs
 
     cli_compare.register(sub)
     cli_vision.register(sub)

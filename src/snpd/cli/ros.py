@@ -1,6 +1,6 @@
 """The ``snpd ros ...`` and ``snpd analyze`` subcommands (hooked into ``snpd.cli`` by ``register``).
 
-``python -m snpd.cli_ros ros bringup --twin`` works on its own too. Nothing here imports rclpy: the
+``python -m snpd.cli.ros ros bringup --twin`` works on its own too. Nothing here imports rclpy: the
 nodes run in their own processes.
 """
 

@@ -1,7 +1,7 @@
 """Leader-follower formation kinematics and control (paper Sec. 2, eqs 1-4, and Sec. 4).
 
 Pure functions on numpy arrays with leading batch dimensions (a pose is ``(..., 3)`` =
-``(x, y, theta)``), and :class:`FormationController`, which holds two :class:`~snpd.neuron.SNPD`
+``(x, y, theta)``), and :class:`FormationController`, which holds two :class:`~snpd.control.neuron.SNPD`
 per follower: ``u_x`` from ``e_x = x* - xh`` and ``u_y`` from ``e_y = y* - yh``.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 
 from snpd.elementwise import clip, mod_2pi, select
 from snpd.errors import NonFiniteInputError, ParameterError
-from snpd.neuron import SNPD, validate_neuron_params
+from snpd.control.neuron import SNPD, validate_neuron_params
 
 __all__ = [
     "wrap",

@@ -6,9 +6,12 @@ import json
 from pathlib import Path
 from typing import Any
 
-from snpd.config import dump_yaml
-from snpd.experiment import Scenario, run_scenario, summarize, with_lambda, write_run
-from snpd.report import comparison_table, write_figures
+from snpd.experiments.config import dump_yaml
+from snpd.experiments.build import run_scenario
+from snpd.experiments.metrics import summarize
+from snpd.experiments.records import write_run
+from snpd.experiments.scenario import Scenario, with_lambda
+from snpd.report.figures import comparison_table, write_figures
 
 __all__ = ["reproduce"]
 

@@ -1,0 +1,169 @@
+"""Metrics of a run (``summary.json``): RMS and peak errors, saturation, failure time, string stability."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from snpd.experiments.build import formation_of
+
+if TYPE_CHECKING:
+    from snpd.experiments.scenario import Scenario
+
+__all__ = [
+    "Metrics", "failure_time", "failure_times", "follower_metrics", "follower_metrics_many", "run_summary", "summarize",
+    "string_stability",
+]
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Thresholds of the metrics. All chosen; ``failure`` follows the definition in the README."""
+
+    converged_error: float = 0.02
+    failure_error: float = 0.1
+    saturation_window: float = 5.0
+    saturation_share: float = 0.5
+    last_window: float = 10.0
+
+def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
+    """First time, after the error norm first fell under ``converged_error``, that the error exceeds
+    ``failure_error`` or the trailing ``saturation_window`` (entirely after convergence) is more than
+    ``saturation_share`` saturated. ``None`` if that never happens (or the run never converged)."""
+    return failure_times(t, np.asarray(err, dtype=float)[None], np.asarray(saturated)[None], m, rate)[0]
+
+def follower_metrics(
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
+) -> dict[str, Any]:
+    """Metrics of one follower from its error norm and saturation flags over time (non-finite
+    errors, e.g. gaps in a recording, are left out).
+
+    ``weights_final`` / ``weights_max`` are ``(2, 2)``: rows the x and y neurons, columns (w1, w2).
+    """
+    wf, wm = np.asarray(weights_final, dtype=float)[None], np.asarray(weights_max, dtype=float)[None]
+    return follower_metrics_many(t, np.asarray(err, dtype=float)[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
+
+def follower_metrics_many(
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: np.ndarray, weights_max: np.ndarray,
+    m: Metrics, rate: float, block: int = 1000,
+) -> list[dict[str, Any]]:
+    """:func:`follower_metrics` of many runs of one follower at once (rows of ``err``, ``sat``:
+    ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
+    out: list[dict[str, Any]] = []
+    last = t >= t[-1] - m.last_window + 0.5 / rate
+    n = err.shape[1]
+    for start in range(0, err.shape[0], block):
+        e = np.ascontiguousarray(err[start:start + block], dtype=float)
+        sa = np.ascontiguousarray(sat[start:start + block], dtype=bool)
+        ok = np.isfinite(e)
+        e = np.where(ok, e, 0.0)  # gaps add nothing to the sums and are not counted
+        n_all, n_last = np.sum(ok, axis=1), np.sum(ok[:, last], axis=1)
+        rms_all = np.sqrt(_row_sums(e ** 2) / np.maximum(n_all, 1))
+        rms_last = np.sqrt(_row_sums(e[:, last] ** 2) / np.maximum(n_last, 1))
+        max_last = np.max(np.where(ok[:, last], e[:, last], -np.inf), axis=1)
+        final = e[np.arange(e.shape[0]), n - 1 - np.argmax(ok[:, ::-1], axis=1)]
+        sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, last], axis=1)
+        fail = failure_times(t, e, sa, m, rate)
+        for i in range(e.shape[0]):
+            wf, wm = np.asarray(weights_final[start + i], dtype=float), np.asarray(weights_max[start + i], dtype=float)
+            out.append({
+                "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
+                "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
+                "rms_error_m": {"all": float(rms_all[i]) if n_all[i] else None,
+                                "last_10s": float(rms_last[i]) if n_last[i] else None},
+                "max_error_m_last_10s": float(max_last[i]) if n_last[i] else None,
+                "final_error_m": float(final[i]) if n_all[i] else None,
+                "saturation_fraction": {"all": float(sat_all[i]), "last_10s": float(sat_last[i])},
+                "failure_time_s": fail[i],
+            })
+    return out
+
+def _row_sums(x: np.ndarray) -> np.ndarray:
+    # a sequential sum (cumsum) rather than numpy's pairwise SIMD one, whose rounding depends on
+    # where a row starts in memory: a run's metrics are then the same alone and in any batch
+    return np.cumsum(x, axis=1)[:, -1]
+
+def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> list[float | None]:
+    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once: the one
+    implementation of the definition."""
+    B, n = err.shape
+    below = err < m.converged_error
+    converged = np.any(below, axis=1)
+    k0 = np.argmax(below, axis=1)[:, None]
+    win = max(1, int(round(m.saturation_window * rate)))
+    csum = np.concatenate([np.zeros((B, 1)), np.cumsum(saturated.astype(float), axis=1)], axis=1)
+    k = np.arange(n)
+    full = k - win + 1 >= k0
+    # csum[:, max(k + 1 - win, 0)] by slicing (a gather is several times slower)
+    head = min(win - 1, n)
+    lo = np.concatenate([np.repeat(csum[:, :1], head, axis=1), csum[:, :n - head]], axis=1)
+    share = (csum[:, 1:] - lo) / win
+    bad = (k >= k0) & ((err > m.failure_error) | (full & (share > m.saturation_share)))
+    hit = converged & np.any(bad, axis=1)
+    first = np.argmax(bad, axis=1)
+    return [float(t[first[b]]) if hit[b] else None for b in range(B)]
+
+def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
+                min_distance: np.ndarray | None = None) -> dict[str, Any]:
+    """The summary of a run: the first follower's metrics at top level, all of them in ``followers``;
+    ``min_distance_m`` is the smallest distance between any two robots's centres over the run."""
+    out: dict[str, Any] = dict(followers[0])
+    if min_distance is not None and np.any(np.isfinite(min_distance)):
+        out["min_distance_m"] = float(np.nanmin(min_distance))
+    out.update(
+        error_source="ground_truth" if truth else "measured",
+        duration_s=float(t[-1] + 1.0 / s.camera.rate),
+        frames_valid_fraction=float(np.mean(valid)),
+        lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},
+        followers=followers,
+    )
+    return out
+
+def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
+    """Metrics of one run (one entry per follower in ``followers``; the first follower's are also at top level).
+
+    Errors are the true formation errors (from the simulator's ground truth) when available, else
+    the measured ones (a recording of a real run); ``error_source`` says which.
+    """
+    t = series["t"]
+    truth = "e_x_true" in series and bool(np.all(np.isfinite(series["e_x_true"])))
+    ex = series["e_x_true"] if truth else series["e_x"]
+    ey = series["e_y_true"] if truth else series["e_y"]
+    followers = []
+    for j in range(ex.shape[1]):
+        w = np.stack([series["weights_x"][:, j], series["weights_y"][:, j]], axis=1)  # (T, 2, 2)
+        followers.append(follower_metrics(
+            t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate))
+    out = run_summary(followers, s, t, series["valid"], truth, series.get("min_distance"))
+    form = formation_of(s)
+    if any(p != 0 for p in form.parents):
+        out["string_stability"] = string_stability(form.parents, t, np.hypot(ex, ey))
+    return out
+
+def string_stability(parents: tuple[int, ...], t: np.ndarray, err: np.ndarray) -> dict[str, Any]:
+    """How the formation error grows along chains of followers.
+
+    Per depth (1: follows the lead robot, 2: follows a depth-1 follower, ...): the largest RMS and
+    peak error over the second half of the run (after the start transient) among the followers at
+    that depth, and the ratio of each depth's values to the previous depth's. Ratios above 1 mean
+    errors amplify down the chain (not string stable in this run)."""
+    depth = []
+    for j in range(len(parents)):
+        k, dpt = j + 1, 0
+        while k != 0:
+            k, dpt = parents[k - 1], dpt + 1
+        depth.append(dpt)
+    late = t >= t[-1] / 2
+    rms, peak = [], []
+    depths = sorted(set(depth))
+    for dpt in depths:
+        cols = [j for j in range(len(parents)) if depth[j] == dpt]
+        e = err[late][:, cols]
+        rms.append(float(np.max(np.sqrt(np.nanmean(e**2, axis=0)))))
+        peak.append(float(np.nanmax(e)))
+    ratio = [rms[i + 1] / rms[i] if rms[i] > 0 else None for i in range(len(rms) - 1)]
+    pratio = [peak[i + 1] / peak[i] if peak[i] > 0 else None for i in range(len(peak) - 1)]
+    return {"depths": depths, "rms_error_m": rms, "peak_error_m": peak, "rms_ratio": ratio, "peak_ratio": pratio,
+            "amplifies": bool(any(r is not None and r > 1.0 for r in ratio + pratio))}
