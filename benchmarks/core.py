@@ -33,12 +33,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from snpd.batch import simulate_group  # noqa: E402
-from snpd.config import scenario_from_dict  # noqa: E402
-from snpd.experiment import run_scenario  # noqa: E402
-from snpd.formation import FormationController  # noqa: E402
+from snpd.experiments.batch import simulate_group  # noqa: E402
+from snpd.experiments.config import scenario_from_dict  # noqa: E402
+from snpd.experiments.build import run_scenario  # noqa: E402
+from snpd.control.formation import FormationController  # noqa: E402
 from snpd.sim import compiled  # noqa: E402
-from snpd.sweep import load_sweep, run_sweep  # noqa: E402
+from snpd.experiments.sweep import load_sweep, run_sweep  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from machine import basic_info  # noqa: E402
@@ -126,7 +126,7 @@ def bench_batch(B: int, duration: float, repeats: int) -> dict[str, tuple[float,
 def bench_compile() -> tuple[float, float]:
     """Seconds to compile the kernels into an empty cache, and to load them in a new process."""
     code = ("import time; t0 = time.perf_counter(); from dataclasses import replace; "
-            "from snpd.config import scenario_from_dict; from snpd.batch import simulate_group; "
+            "from snpd.experiments.config import scenario_from_dict; from snpd.experiments.batch import simulate_group; "
             "simulate_group([replace(scenario_from_dict({'duration': 1.0}), seed=i) for i in range(2)], engine='compiled'); "
             "print(time.perf_counter() - t0)")
     with tempfile.TemporaryDirectory() as d:

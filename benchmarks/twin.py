@@ -41,8 +41,9 @@ from perception import machine_info, machine_table  # noqa: E402
 
 
 def build(duration: float, seed: int, config: str):
-    from snpd.experiment import Scenario, _make_camera
-    from snpd.formation import world_pose
+    from snpd.experiments.build import _make_camera
+    from snpd.experiments.scenario import Scenario
+    from snpd.control.formation import world_pose
     from snpd.sim.paths import make_path
 
     s = Scenario(duration=duration, camera_kind="render", seed=seed)
@@ -70,7 +71,7 @@ def build(duration: float, seed: int, config: str):
 
 
 def run(duration: float, seed: int, config: str) -> dict:
-    from snpd.formation import FormationController
+    from snpd.control.formation import FormationController
     from snpd.sim.loop import run_formation
 
     s, path, f0, cam, setup = build(duration, seed, config)
@@ -86,7 +87,7 @@ def run(duration: float, seed: int, config: str) -> dict:
 
 def profile(duration: float, seed: int) -> dict:
     """Per-frame time of each stage in the default configuration (wall clock around each call)."""
-    from snpd.formation import FormationController
+    from snpd.control.formation import FormationController
     from snpd.sim.loop import run_formation
 
     s, path, f0, cam, _ = build(duration, seed, "default")

@@ -6,7 +6,7 @@ Runs the default scenario (the paper's experiment, regularized) with ``camera_ki
 every frame is rendered, detected and localized while the robots drive. It compares each delivered
 measurement with the true pose at its exposure time and prints per-robot bias, standard deviation,
 quantiles and outliers as JSON. These numbers set the defaults of the fast noise model
-(``snpd.sim.camera_model``).
+(``snpd.sim.measurement``).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from snpd.config import scenario_from_dict  # noqa: E402
-from snpd.experiment import run_scenario  # noqa: E402
+from snpd.experiments.config import scenario_from_dict  # noqa: E402
+from snpd.experiments.build import run_scenario  # noqa: E402
 
 
 def pose_errors(series: dict, latency: int) -> dict[str, np.ndarray]:
