@@ -228,10 +228,10 @@ def test_localizer_rejects_bad_images_and_camera_info(tmp_path, ros_env):
 
 def test_cli_bringup_twin_record_and_analyze(tmp_path, ros_env):
     bag, out = tmp_path / "bag", tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "snpd.cli.ros", "ros", "bringup", "--twin", "--duration", "4", "--record", str(bag),
+    r = subprocess.run([sys.executable, "-m", "snpd.cli", "ros", "bringup", "--twin", "--duration", "4", "--record", str(bag),
                         "--log-dir", str(tmp_path / "logs")], env=ros_env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
-    r = subprocess.run([sys.executable, "-m", "snpd.cli.ros", "analyze", str(bag), "--out", str(out)], env=ros_env,
+    r = subprocess.run([sys.executable, "-m", "snpd.cli", "analyze", str(bag), "--out", str(out)], env=ros_env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert (out / "fig5_errors.png").is_file() and (out / "summary.json").is_file()

@@ -1,17 +1,13 @@
 """The ``snpd ros ...`` and ``snpd analyze`` subcommands (hooked into ``snpd.cli`` by ``register``).
 
-``python -m snpd.cli.ros ros bringup --twin`` works on its own too. Nothing here imports rclpy: the
-nodes run in their own processes.
+Nothing here imports rclpy: the nodes run in their own processes.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 
-from snpd.errors import ParameterError
-
-__all__ = ["register", "main"]
+__all__ = ["register"]
 
 
 def _cmd_bringup(args: argparse.Namespace) -> int:
@@ -30,7 +26,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
           + (f", pose->cmd_vel latency median {1e3 * lat['median_s']:.1f} ms, p99 {1e3 * lat['p99_s']:.1f} ms" if lat.get("samples") else "")
           + (f", image->cmd_vel median {1e3 * lat['image']['median_s']:.1f} ms, p99 {1e3 * lat['image']['p99_s']:.1f} ms"
              if lat.get("image", {}).get("samples") else ""))
-    print(f"wrote fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json, timeseries.csv")
+    print("wrote fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json, timeseries.csv")
     return 0
 
 
@@ -57,17 +53,3 @@ def register(subparsers) -> None:  # noqa: ANN001 - argparse's private subparser
     a.add_argument("--config", help="config of the run (default: the snpd_config.yaml stored in the bag)")
     a.set_defaults(func=_cmd_analyze)
 
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="snpd")
-    register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except ParameterError as exc:
-        print(f"snpd {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,47 @@
+"""``snpd experiment ...``: experiments beyond the paper (``disturbance``: a wheel slips, camera against odometry)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["register", "cmd_disturbance"]
+
+
+def cmd_disturbance(args: argparse.Namespace) -> int:
+    from snpd.experiments.config import read_config_file, scenario_from_dict, merge
+    from snpd.experiments.disturbance import DEFAULT_DURATION, run_disturbance
+
+    data = read_config_file(args.config) if args.config else {}
+    overrides: dict = {"duration": args.duration or data.get("duration", DEFAULT_DURATION)}
+    if args.camera:
+        overrides["camera_kind"] = args.camera
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    scenario = scenario_from_dict(merge(data, overrides))
+    print(f"snpd experiment disturbance: {scenario.duration:g} s, camera '{scenario.camera_kind}' vs wheel odometry -> {args.out}")
+    top = run_disturbance(scenario, args.out, Path(args.config).parent if args.config else None)
+    for label in ("camera", "odometry"):
+        d = top[label]["disturbance"]
+        print(f"  poses from {label:9s}: true error after the slip {100 * d['true_rms_after_m']:.1f} cm RMS, "
+              f"believed {100 * d['believed_rms_after_m']:.1f} cm")
+    r = top["odometry_over_camera_true_rms_after"]
+    print(f"  odometry / camera true error after the slip: {r:.1f}x" if r else "")
+    print(f"wrote {args.out}/disturbance.png, summary.json and the run folders camera/, odometry/")
+    return 0
+
+
+def register(subparsers) -> None:  # noqa: ANN001 - argparse's private subparsers action
+    ex = subparsers.add_parser("experiment", help="experiments beyond the paper: disturbance")
+    exs = ex.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
+    di = exs.add_parser(
+        "disturbance", help="a wheel slips: poses from the camera vs from wheel odometry",
+        description="Run the scenario twice with the same wheel-slip disturbance (default: follower 1's right "
+        "wheel without grip from 20 s to 23 s), with poses from the overhead camera and from wheel odometry.",
+    )
+    di.add_argument("--config", help="YAML overriding any parameter; 'disturbances' sets the slip")
+    di.add_argument("--out", default="runs/disturbance", help="output folder (default runs/disturbance)")
+    di.add_argument("--duration", type=float, help="seconds (default 60)")
+    di.add_argument("--seed", type=int)
+    di.add_argument("--camera", choices=["model", "render"], help="the camera variant's camera (default model)")
+    di.set_defaults(func=cmd_disturbance)

@@ -1,0 +1,75 @@
+"""``snpd sweep``: many runs over a grid or random ranges of parameters (see :mod:`snpd.experiments.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+__all__ = ["register", "cmd_sweep"]
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from snpd.experiments.config import ConfigError
+    from snpd.experiments.batch import compiled_available, control_steps, resolve_engine
+    from snpd.errors import ParameterError
+    from snpd.experiments.sweep import PRESETS, expand, load_sweep, run_sweep
+    from snpd.report.sweep_figures import aggregate, plot_sweep, read_results, write_aggregate
+
+    if (args.config is None) == (args.preset is None):
+        raise ConfigError("--config/--preset", None, "give exactly one of --config FILE or --preset NAME")
+    if args.workers < 1:
+        raise ConfigError("--workers", args.workers, "must be >= 1")
+    if args.preset is not None and args.preset not in PRESETS:
+        raise ConfigError("--preset", args.preset, f"unknown preset; known: {', '.join(PRESETS)}")
+    spec = load_sweep(args.preset if args.preset else args.config)
+    name = args.preset or Path(args.config).stem
+    out = Path(args.out or f"runs/sweep-{name}")
+    runs, scenarios = expand(spec)  # validates every run before anything starts
+    try:
+        engine = resolve_engine(args.engine, control_steps(scenarios))
+    except ParameterError as exc:
+        raise ConfigError("--engine", exc.value, exc.reason) from exc
+    if args.scheduler:
+        where = f"Dask scheduler {args.scheduler}"
+    else:
+        where = f"{args.workers} thread(s)" if engine == "compiled" else f"{args.workers} worker process(es)"
+    print(f"snpd sweep: {len(runs)} runs ({len(runs) // len(spec.seeds)} points x {len(spec.seeds)} seeds), "
+          f"{scenarios[0].duration:g} s each, {engine} engine on {where} -> {out}")
+    if args.engine == "auto" and not compiled_available():
+        print("  (numba is not installed: pip install 'snpd[fast]' for the compiled engine, about 10x faster)")
+    results = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                        chunk_size=args.chunk, progress=not args.no_progress, engine=engine,
+                        expanded=(runs, scenarios))
+    params, rows = read_results(results)
+    agg = aggregate(params, rows)
+    write_aggregate(agg, out / "summary.csv")
+    figs = plot_sweep(agg, params, out, scenarios[0].duration)
+    cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", "saturation_last_10s_mean"]
+    heads = [c.rsplit(".", 1)[-1] for c in params] + ["runs", "failed", "t_fail (med)", "w1_x (mean)", "sat. last 10 s"]
+    width = max(12, *(len(h) for h in heads))
+    print("  ".join(f"{h:>{width}}" for h in heads))
+    for row in agg:
+        print("  ".join(f"{'-' if row[c] is None else format(row[c], '.4g'):>{width}}" for c in cols))
+    print(f"\nwrote {results}, {out / 'summary.csv'} and {len(figs)} figures in {out}")
+    return 0
+
+
+def register(subparsers) -> None:  # noqa: ANN001 - argparse's private subparsers action
+    sw = subparsers.add_parser(
+        "sweep", help="many runs over a grid or random ranges of parameters, in parallel",
+        description="Run a parameter sweep (see snpd.experiments.sweep for the YAML format) into a results table, "
+        "aggregated statistics and figures. Results are written as runs finish; --resume continues.",
+    )
+    sw.add_argument("--config", help="sweep specification (YAML)")
+    sw.add_argument("--preset", help="a built-in sweep: lambda")
+    sw.add_argument("--out", help="output folder (default runs/sweep-NAME)")
+    sw.add_argument("--workers", type=int, default=2,
+                    help="local worker processes, or threads with the compiled engine (default 2)")
+    sw.add_argument("--engine", default="auto", help="batch engine: auto (compiled if numba is installed and "
+                    "the sweep is large, else numpy), compiled, numpy (default auto)")
+    sw.add_argument("--scheduler", help="address of a Dask distributed scheduler (instead of local workers)")
+    sw.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    sw.add_argument("--chunk", type=int, default=None,
+                    help="runs per lockstep batch / task (default 500; 2500 with the compiled engine)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.set_defaults(func=cmd_sweep)
