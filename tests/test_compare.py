@@ -15,7 +15,7 @@ from snpd.errors import ParameterError
 from snpd.experiments.build import run_scenario
 from snpd.experiments.scenario import Scenario
 from snpd.control.formation import FormationController
-from snpd.report.sweep_figures import t_quantile
+from snpd.report.statistics import t_quantile
 
 SHORT = Scenario(duration=6.0)
 

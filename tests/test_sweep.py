@@ -10,7 +10,8 @@ from snpd.experiments.batch import run_batch
 from snpd.cli import main
 from snpd.experiments.config import ConfigError, scenario_from_dict
 from snpd.experiments.sweep import PRESETS, expand, flatten_summary, load_sweep, run_sweep
-from snpd.report.sweep_figures import aggregate, read_results, t_quantile
+from snpd.report.statistics import t_quantile
+from snpd.report.tables import aggregate, read_results
 
 SMALL = {
     "base": {"duration": 3.0},

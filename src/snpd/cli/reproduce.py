@@ -11,7 +11,7 @@ __all__ = ["register", "cmd_reproduce"]
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from snpd.experiments.config import load_scenario
     from snpd.experiments.reproduce import reproduce
-    from snpd.report.figures import comparison_table
+    from snpd.report.tables import comparison_table
 
     overrides: dict = {}
     if args.duration is not None:

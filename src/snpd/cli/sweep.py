@@ -13,7 +13,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from snpd.experiments.batch import compiled_available, control_steps, resolve_engine
     from snpd.errors import ParameterError
     from snpd.experiments.sweep import PRESETS, expand, load_sweep, run_sweep
-    from snpd.report.sweep_figures import aggregate, plot_sweep, read_results, write_aggregate
+    from snpd.report.sweep_figures import plot_sweep
+    from snpd.report.tables import aggregate, read_results, write_aggregate
 
     if (args.config is None) == (args.preset is None):
         raise ConfigError("--config/--preset", None, "give exactly one of --config FILE or --preset NAME")

@@ -46,7 +46,7 @@ from snpd.report.figures import write_figures
 from snpd.sim.measurement import BatchModelCamera
 from snpd.sim.loop import simulate
 from snpd.sim.paths import make_path
-from snpd.report.sweep_figures import t_quantile
+from snpd.report.statistics import t_quantile
 
 __all__ = [
     "CONTROLLERS", "LABELS", "HAND_TUNED", "GRADIENT_ETA", "METRICS", "simulate_seeds", "run_metrics",

@@ -11,7 +11,8 @@ from snpd.experiments.build import run_scenario
 from snpd.experiments.metrics import summarize
 from snpd.experiments.records import write_run
 from snpd.experiments.scenario import Scenario, with_lambda
-from snpd.report.figures import comparison_table, write_figures
+from snpd.report.figures import write_figures
+from snpd.report.tables import comparison_table
 
 __all__ = ["reproduce"]
 

@@ -15,7 +15,7 @@ matplotlib.use("Agg")  # headless: figures are written, never shown
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_errors", "plot_weights", "plot_controls", "plot_paths", "write_figures", "comparison_table"]
+__all__ = ["plot_errors", "plot_weights", "plot_controls", "plot_paths", "write_figures"]
 
 Runs = Mapping[str, tuple[dict[str, np.ndarray], dict[str, Any]]]
 COLORS = {"regularized": "tab:blue", "unregularized": "tab:red"}
@@ -181,37 +181,3 @@ def write_figures(runs: Runs, out_dir: Path, limits: tuple[float, float] | None 
         plot_controls(runs, out_dir / "fig7_controls.png", limits),
         plot_paths(runs, out_dir / "paths.png"),
     ]
-
-
-def _fmt(v: Any, spec: str = ".4f") -> str:
-    if v is None:
-        return "never"
-    return format(v, spec)
-
-
-def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
-    """A short plain-text table of the key metrics, one column per variant."""
-    rows = [
-        ("final w1 (x, y)", lambda s: f"{s['final_weights']['x'][0]:.2f}, {s['final_weights']['y'][0]:.2f}"),
-        ("final w2 (x, y)", lambda s: f"{s['final_weights']['x'][1]:.3f}, {s['final_weights']['y'][1]:.3f}"),
-        ("RMS error, all [m]", lambda s: _fmt(s["rms_error_m"]["all"])),
-        ("RMS error, last 10 s [m]", lambda s: _fmt(s["rms_error_m"]["last_10s"])),
-        ("max error, last 10 s [m]", lambda s: _fmt(s["max_error_m_last_10s"])),
-        ("saturated, all", lambda s: f"{100 * s['saturation_fraction']['all']:.1f} %"),
-        ("saturated, last 10 s", lambda s: f"{100 * s['saturation_fraction']['last_10s']:.1f} %"),
-        ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
-    ]
-    # with several followers the rows above are follower 1's
-    if any(len(sm.get("followers", [])) > 1 for sm in summaries.values()):
-        rows += [
-            ("worst follower RMS, last 10 s [m]", lambda s: _fmt(max(f["rms_error_m"]["last_10s"] or 0.0 for f in s["followers"]))),
-            ("followers that fail", lambda s: f"{sum(f['failure_time_s'] is not None for f in s['followers'])} of {len(s['followers'])}"),
-            ("closest robots [m]", lambda s: _fmt(s.get("min_distance_m"), ".3f")),
-        ]
-    labels = list(summaries)
-    width = max(len(r[0]) for r in rows)
-    colw = max(16, *(len(label) for label in labels))
-    lines = [" " * width + "".join(f"  {label:>{colw}}" for label in labels)]
-    for name, fn in rows:
-        lines.append(f"{name:<{width}}" + "".join(f"  {fn(summaries[label]):>{colw}}" for label in labels))
-    return "\n".join(lines)

@@ -1,15 +1,10 @@
-"""Aggregate statistics and figures of a sweep's ``results.csv``.
-
-Rows are grouped by their swept parameters (every column between ``seed`` and the metrics); each
-group gets its run count, failure fraction, failure-time quantiles and, for the main metrics, the
-mean with a 95 % confidence interval (Student t). Figures plot them against the first swept
-parameter (lambda in the preset), one line per value of the others, with the interval as a band.
+"""Figures of a sweep's aggregates (:func:`snpd.report.tables.aggregate`): each metric against the
+first swept parameter (lambda in the preset), one line per value of the others, with the 95 %
+interval as a band; a failure heat map for two axes.
 """
 
 from __future__ import annotations
 
-import csv
-import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -19,89 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["read_results", "aggregate", "write_aggregate", "plot_sweep", "t_quantile"]
-
-MEAN_METRICS = ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_last_10s_m", "saturation_last_10s", "saturation_all")
-FIRST_METRIC = "final_w1_x"
-
-
-def _t_central(t: float, dof: int) -> float:
-    """P(|T| < t) for Student's t with an integer number of degrees of freedom
-    (Abramowitz & Stegun 26.7.3 and 26.7.4: finite sums in cos(theta), theta = atan(t / sqrt(dof)))."""
-    theta = math.atan(t / math.sqrt(dof))
-    c2, s = math.cos(theta) ** 2, math.sin(theta)
-    if dof % 2 == 1:
-        term, total = math.cos(theta), 0.0
-        total = term if dof > 1 else 0.0
-        for k in range(3, dof - 1, 2):
-            term *= c2 * (k - 1) / k
-            total += term
-        return 2.0 / math.pi * (theta + s * total)
-    term, total = 1.0, 1.0
-    for k in range(2, dof - 1, 2):
-        term *= c2 * (k - 1) / k
-        total += term
-    return s * total
-
-
-def t_quantile(p: float, dof: int) -> float:
-    """Student t quantile for an integer number of degrees of freedom, by bisection on the exact
-    distribution function (the normal quantile above 1000 degrees of freedom)."""
-    if not 0.5 <= p < 1:
-        raise ValueError(f"p={p!r}: must be in [0.5, 1)")
-    target = 2 * p - 1
-    if dof > 1000:
-        dof = 1000
-    lo, hi = 0.0, 1.0
-    while _t_central(hi, dof) < target:
-        hi *= 2
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _t_central(mid, dof) < target else (lo, mid)
-    return 0.5 * (lo + hi)
-
-
-def read_results(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
-    """``(swept parameter columns, rows)`` of a results.csv; empty cells become None."""
-    with Path(path).open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        cols = list(reader.fieldnames or [])
-        rows = [{k: (None if v == "" else float(v)) for k, v in row.items()} for row in reader]
-    params = cols[cols.index("seed") + 1: cols.index(FIRST_METRIC)]
-    return params, rows
-
-
-def aggregate(params: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    groups: dict[tuple, list[dict[str, Any]]] = {}
-    for r in rows:
-        groups.setdefault(tuple(r[p] for p in params), []).append(r)
-    out = []
-    for key in sorted(groups, key=lambda k: tuple(-math.inf if v is None else v for v in k)):
-        g = groups[key]
-        n = len(g)
-        ft = np.array([r["failure_time_s"] for r in g if r["failure_time_s"] is not None], dtype=float)
-        row: dict[str, Any] = dict(zip(params, key))
-        row.update(n=n, failure_fraction=float(np.mean([r["failed"] for r in g])),
-                   failure_time_median_s=float(np.median(ft)) if ft.size else None,
-                   failure_time_q25_s=float(np.quantile(ft, 0.25)) if ft.size else None,
-                   failure_time_q75_s=float(np.quantile(ft, 0.75)) if ft.size else None)
-        for m in MEAN_METRICS:
-            vals = np.array([r[m] for r in g if r[m] is not None], dtype=float)
-            mean = float(vals.mean()) if vals.size else None
-            half = float(t_quantile(0.975, vals.size - 1) * vals.std(ddof=1) / math.sqrt(vals.size)) if vals.size > 1 else None
-            row[f"{m}_mean"], row[f"{m}_ci95"] = mean, half
-        out.append(row)
-    return out
-
-
-def write_aggregate(agg: Sequence[dict[str, Any]], path: str | Path) -> Path:
-    path = Path(path)
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(agg[0]))
-        w.writeheader()
-        for row in agg:
-            w.writerow({k: ("" if v is None else v) for k, v in row.items()})
-    return path
+__all__ = ["plot_sweep"]
 
 
 def _short(name: str) -> str:

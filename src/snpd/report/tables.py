@@ -1,0 +1,96 @@
+"""Tables: the reproduction's comparison, and a sweep's per-point aggregates (``summary.csv``).
+
+A sweep's rows (``results.csv``) are grouped by their swept parameters (every column between ``seed``
+and the metrics); each group gets its run count, failure fraction, failure-time quartiles and, for
+the main metrics, the mean with a 95 % Student-t interval.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from snpd.report.statistics import mean_ci
+
+__all__ = ["comparison_table", "read_results", "aggregate", "write_aggregate", "MEAN_METRICS"]
+
+MEAN_METRICS = ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_last_10s_m", "saturation_last_10s", "saturation_all")
+FIRST_METRIC = "final_w1_x"
+
+
+def _fmt(v: Any, spec: str = ".4f") -> str:
+    if v is None:
+        return "never"
+    return format(v, spec)
+
+
+def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
+    """A short plain-text table of the key metrics, one column per variant."""
+    rows = [
+        ("final w1 (x, y)", lambda s: f"{s['final_weights']['x'][0]:.2f}, {s['final_weights']['y'][0]:.2f}"),
+        ("final w2 (x, y)", lambda s: f"{s['final_weights']['x'][1]:.3f}, {s['final_weights']['y'][1]:.3f}"),
+        ("RMS error, all [m]", lambda s: _fmt(s["rms_error_m"]["all"])),
+        ("RMS error, last 10 s [m]", lambda s: _fmt(s["rms_error_m"]["last_10s"])),
+        ("max error, last 10 s [m]", lambda s: _fmt(s["max_error_m_last_10s"])),
+        ("saturated, all", lambda s: f"{100 * s['saturation_fraction']['all']:.1f} %"),
+        ("saturated, last 10 s", lambda s: f"{100 * s['saturation_fraction']['last_10s']:.1f} %"),
+        ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
+    ]
+    # with several followers the rows above are follower 1's
+    if any(len(sm.get("followers", [])) > 1 for sm in summaries.values()):
+        rows += [
+            ("worst follower RMS, last 10 s [m]", lambda s: _fmt(max(f["rms_error_m"]["last_10s"] or 0.0 for f in s["followers"]))),
+            ("followers that fail", lambda s: f"{sum(f['failure_time_s'] is not None for f in s['followers'])} of {len(s['followers'])}"),
+            ("closest robots [m]", lambda s: _fmt(s.get("min_distance_m"), ".3f")),
+        ]
+    labels = list(summaries)
+    width = max(len(r[0]) for r in rows)
+    colw = max(16, *(len(label) for label in labels))
+    lines = [" " * width + "".join(f"  {label:>{colw}}" for label in labels)]
+    for name, fn in rows:
+        lines.append(f"{name:<{width}}" + "".join(f"  {fn(summaries[label]):>{colw}}" for label in labels))
+    return "\n".join(lines)
+
+
+def read_results(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
+    """``(swept parameter columns, rows)`` of a results.csv; empty cells become None."""
+    with Path(path).open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        cols = list(reader.fieldnames or [])
+        rows = [{k: (None if v == "" else float(v)) for k, v in row.items()} for row in reader]
+    params = cols[cols.index("seed") + 1: cols.index(FIRST_METRIC)]
+    return params, rows
+
+
+def aggregate(params: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[p] for p in params), []).append(r)
+    out = []
+    for key in sorted(groups, key=lambda k: tuple(-math.inf if v is None else v for v in k)):
+        g = groups[key]
+        n = len(g)
+        ft = np.array([r["failure_time_s"] for r in g if r["failure_time_s"] is not None], dtype=float)
+        row: dict[str, Any] = dict(zip(params, key))
+        row.update(n=n, failure_fraction=float(np.mean([r["failed"] for r in g])),
+                   failure_time_median_s=float(np.median(ft)) if ft.size else None,
+                   failure_time_q25_s=float(np.quantile(ft, 0.25)) if ft.size else None,
+                   failure_time_q75_s=float(np.quantile(ft, 0.75)) if ft.size else None)
+        for m in MEAN_METRICS:
+            row[f"{m}_mean"], row[f"{m}_ci95"] = mean_ci([r[m] for r in g if r[m] is not None])
+        out.append(row)
+    return out
+
+
+def write_aggregate(agg: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(agg[0]))
+        w.writeheader()
+        for row in agg:
+            w.writerow({k: ("" if v is None else v) for k, v in row.items()})
+    return path
