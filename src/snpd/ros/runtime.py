@@ -142,7 +142,7 @@ def load_factory(spec: str, what: str) -> Callable[..., Any]:
 
     if not spec:
         raise ConfigError(f"ros.{what}", spec, f"camera_kind 'render' needs ros.{what} = 'package.module:function' "
-                          "(snpd.vision is not connected yet)")
+                          "(the default is snpd.ros.vision_plugins)")
     mod, _, fn = spec.partition(":")
     try:
         return getattr(importlib.import_module(mod), fn)

@@ -4,7 +4,7 @@
 Imported only when needed (the localizer, the twin in render mode, and settings validation of a
 ``vision:`` section), so the rest of :mod:`snpd.ros` runs without OpenCV and AprilTag.
 
-``vision:`` section (the keys of ``snpd locate --config``, issue 3, plus ``calibration_frames``)::
+``vision:`` section (the keys of ``snpd locate --config``, plus ``calibration_frames``)::
 
     vision:
       camera: {fx, fy, cx, cy, width, height, distortion, world_from_camera}   # or {camera_info: FILE}
