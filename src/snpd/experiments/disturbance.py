@@ -14,18 +14,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from snpd.experiments.config import dump_yaml  # noqa: E402
-from snpd.errors import ParameterError  # noqa: E402
+from snpd.errors import ParameterError
 from snpd.experiments.build import run_scenario
+from snpd.experiments.config import dump_yaml
 from snpd.experiments.metrics import summarize
 from snpd.experiments.records import write_run
-from snpd.experiments.scenario import Scenario  # noqa: E402
+from snpd.experiments.scenario import Scenario
+from snpd.report.figures import plot_disturbance
 
 __all__ = ["DEFAULT_DISTURBANCE", "run_disturbance", "disturbance_metrics"]
 
@@ -82,53 +79,8 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
     ratio = odo["true_rms_after_m"] / cam["true_rms_after_m"] if cam["true_rms_after_m"] else None
     top["odometry_over_camera_true_rms_after"] = ratio
     top["disturbances"] = list(scenario.disturbances)
-    plot_disturbance(runs, scenario, out / "disturbance.png", ratio)
+    t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
+    plot_disturbance(runs, int(dist.get("robot", 1)) - 1, dist.get("wheel", "right"), float(dist.get("slip", 1.0)),
+                     (t0, t1), out / "disturbance.png", ratio)
     (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
     return top
-
-
-def plot_disturbance(runs: dict[str, dict[str, np.ndarray]], s: Scenario, path: Path, ratio: float | None) -> Path:
-    dist = s.disturbances[0]
-    j = int(dist.get("robot", 1)) - 1
-    t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
-    colors = {"camera": "tab:blue", "odometry": "tab:orange"}
-    fig = plt.figure(figsize=(12, 7.5))
-    gs = fig.add_gridspec(2, 2, width_ratios=[1.6, 1])
-    ax_true, ax_bel, ax_xy = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[:, 1])
-    for label, series in runs.items():
-        t = series["t"]
-        c = colors[label]
-        ax_true.semilogy(t, np.hypot(series["e_x_true"][:, j], series["e_y_true"][:, j]), color=c, lw=1, label=f"poses from {label}")
-        ax_bel.semilogy(t, np.hypot(series["e_x"][:, j], series["e_y"][:, j]), color=c, lw=1, label=f"poses from {label}")
-        ax_xy.plot(series["follower_pose"][:, j, 0], series["follower_pose"][:, j, 1], color=c, lw=1.2,
-                   label=f"{label} run: true path")
-        if label == "odometry":
-            ax_xy.plot(series["follower_odom"][:, j, 0], series["follower_odom"][:, j, 1], color=c, lw=1.2, ls="--",
-                       label="odometry run: where odometry believes it is")
-    lead = runs["camera"]["leader_pose"]
-    ax_xy.plot(lead[:, 0], lead[:, 1], color="k", lw=1, label="leader")
-    for ax in (ax_true, ax_bel):
-        ax.axvspan(t0, t1, color="red", alpha=0.15, label="wheel slipping")
-        ax.grid(alpha=0.3)
-        ax.set_ylim(1e-4, 5)
-    ax_true.set_title("true formation error (ground truth)")
-    ax_bel.set_title("formation error the controller believes (its measurements)")
-    ax_true.set_ylabel("error norm [m]")
-    ax_bel.set_ylabel("error norm [m]")
-    ax_bel.set_xlabel("time [s]")
-    ax_true.legend(fontsize=8, loc="upper left")
-    ax_xy.set_aspect("equal")
-    ax_xy.grid(alpha=0.3)
-    ax_xy.set_xlabel("x [m]")
-    ax_xy.set_ylabel("y [m]")
-    ax_xy.legend(fontsize=7, loc="best")
-    ax_xy.set_title(f"follower {j + 1} on the floor")
-    wheel = dist.get("wheel", "right")
-    extra = f"; odometry's true error after it is {ratio:.0f}x the camera's" if ratio else ""
-    fig.suptitle(f"Follower {j + 1}'s {wheel} wheel slips ({100 * float(dist.get('slip', 1.0)):.0f} %) from "
-                 f"{t0:g} to {t1:g} s{extra}")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=140)
-    plt.close(fig)
-    return path

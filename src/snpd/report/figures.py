@@ -15,9 +15,10 @@ matplotlib.use("Agg")  # headless: figures are written, never shown
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-__all__ = ["plot_errors", "plot_weights", "plot_controls", "plot_paths", "write_figures"]
+__all__ = ["plot_errors", "plot_weights", "plot_controls", "plot_paths", "write_figures", "plot_disturbance"]
 
-Runs = Mapping[str, tuple[dict[str, np.ndarray], dict[str, Any]]]
+Runs = Mapping[str, tuple[dict[str, np.ndarray], dict[str, Any]]]  # label -> (series, summary)
+Runs1 = Mapping[str, dict[str, np.ndarray]]  # label -> series
 COLORS = {"regularized": "tab:blue", "unregularized": "tab:red"}
 
 
@@ -181,3 +182,51 @@ def write_figures(runs: Runs, out_dir: Path, limits: tuple[float, float] | None 
         plot_controls(runs, out_dir / "fig7_controls.png", limits),
         plot_paths(runs, out_dir / "paths.png"),
     ]
+
+
+def plot_disturbance(runs: Runs1, j: int, wheel: str, slip: float, window: tuple[float, float], path: Path,
+                     ratio: float | None) -> Path:
+    """Camera against odometry when follower ``j`` (0-based) has a ``wheel`` slipping by ``slip``
+    during ``window`` (s): true and believed errors over time, and the follower's path on the floor.
+    ``runs`` maps "camera" and "odometry" to their time series."""
+    t0, t1 = window
+    colors = {"camera": "tab:blue", "odometry": "tab:orange"}
+    fig = plt.figure(figsize=(12, 7.5))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.6, 1])
+    ax_true, ax_bel, ax_xy = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[:, 1])
+    for label, series in runs.items():
+        t = series["t"]
+        c = colors[label]
+        ax_true.semilogy(t, np.hypot(series["e_x_true"][:, j], series["e_y_true"][:, j]), color=c, lw=1, label=f"poses from {label}")
+        ax_bel.semilogy(t, np.hypot(series["e_x"][:, j], series["e_y"][:, j]), color=c, lw=1, label=f"poses from {label}")
+        ax_xy.plot(series["follower_pose"][:, j, 0], series["follower_pose"][:, j, 1], color=c, lw=1.2,
+                   label=f"{label} run: true path")
+        if label == "odometry":
+            ax_xy.plot(series["follower_odom"][:, j, 0], series["follower_odom"][:, j, 1], color=c, lw=1.2, ls="--",
+                       label="odometry run: where odometry believes it is")
+    lead = runs["camera"]["leader_pose"]
+    ax_xy.plot(lead[:, 0], lead[:, 1], color="k", lw=1, label="leader")
+    for ax in (ax_true, ax_bel):
+        ax.axvspan(t0, t1, color="red", alpha=0.15, label="wheel slipping")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(1e-4, 5)
+    ax_true.set_title("true formation error (ground truth)")
+    ax_bel.set_title("formation error the controller believes (its measurements)")
+    ax_true.set_ylabel("error norm [m]")
+    ax_bel.set_ylabel("error norm [m]")
+    ax_bel.set_xlabel("time [s]")
+    ax_true.legend(fontsize=8, loc="upper left")
+    ax_xy.set_aspect("equal")
+    ax_xy.grid(alpha=0.3)
+    ax_xy.set_xlabel("x [m]")
+    ax_xy.set_ylabel("y [m]")
+    ax_xy.legend(fontsize=7, loc="best")
+    ax_xy.set_title(f"follower {j + 1} on the floor")
+    extra = f"; odometry's true error after it is {ratio:.0f}x the camera's" if ratio else ""
+    fig.suptitle(f"Follower {j + 1}'s {wheel} wheel slips ({100 * slip:.0f} %) from "
+                 f"{t0:g} to {t1:g} s{extra}")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=140)
+    plt.close(fig)
+    return path
