@@ -7,24 +7,30 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import yaml
 
 from snpd.cli import compare as cli_compare
+from snpd.cli import main
 from snpd.control.baselines import FixedPD
 from snpd.experiments.compare import CONTROLLERS, aggregate, compare, run_metrics, settling_time, simulate_seeds
 from snpd.errors import ParameterError
 from snpd.experiments.build import run_scenario
+from snpd.experiments.config import scenario_from_dict
+from snpd.experiments.reproduce import reproduce
 from snpd.experiments.scenario import Scenario
-from snpd.control.formation import FormationController
 from snpd.report.sweep_figures import t_quantile
 
 SHORT = Scenario(duration=6.0)
 
 
-def test_lockstep_seeds_reproduce_single_runs():
-    series = simulate_seeds(SHORT, [4, 7], lambda: (FixedPD(3.0, 1.0), FixedPD(3.0, 1.0)))
-    one = run_scenario(replace(SHORT, seed=7), controller=FormationController(SHORT.controller, FixedPD(3.0, 1.0), FixedPD(3.0, 1.0)))
-    for name in ("e_x_true", "e_y_true", "v", "w", "weights_x"):
-        assert np.array_equal(series[1][name], one[name], equal_nan=True)
+@pytest.mark.parametrize("name", ["default", "chain"])
+def test_lockstep_seeds_reproduce_single_runs(name):
+    s = SHORT if name == "default" else scenario_from_dict(CHAIN)
+    series = simulate_seeds(s, [4, 7], lambda: (FixedPD(3.0, 1.0), FixedPD(3.0, 1.0)))
+    one = run_scenario(replace(s, seed=7), neurons=(FixedPD(3.0, 1.0), FixedPD(3.0, 1.0)))
+    assert set(series[1]) == set(one)
+    for key in one:
+        assert np.array_equal(series[1][key], one[key], equal_nan=True), key
     assert not np.array_equal(series[0]["e_x_true"], series[1]["e_x_true"])  # the seeds differ
 
 
@@ -97,3 +103,38 @@ def test_cli_compare_runs_and_validates(tmp_path, capsys):
         a = _parse(bad + ["--out", str(tmp_path / "x")])
         with pytest.raises(ParameterError):
             a.func(a)
+
+
+# three followers in a chain; follower 2's right wheel slips, and the formation closes up mid-run
+CHAIN = {
+    "duration": 6.0, "seed": 3,
+    "formation": {"shape": "column", "followers": 3, "spacing": 0.6, "chain": True},
+    "disturbances": [{"robot": 2, "wheel": "right", "start": 1.5, "duration": 1.5, "slip": 1.0}],
+    "formation_switches": [{"time": 3.0, "blend": 1.0, "shape": "column", "spacing": 0.45, "chain": True}],
+}
+
+
+def test_compare_on_a_chain_with_slip_and_switch_is_reproduce_per_follower(tmp_path):
+    s = scenario_from_dict(CHAIN)
+    result = compare(s, None, seeds=[3, 4], controllers=["regularized", "unregularized"])
+    for i, seed in enumerate((3, 4)):
+        expected = reproduce(replace(s, seed=seed), tmp_path / str(seed))
+        for name in ("regularized", "unregularized"):
+            got = result["runs"][name][i]
+            assert len(got["followers"]) == 3 and "string_stability" in got
+            assert got == expected[name], f"{name}, seed {seed}"
+    # the slip reached follower 2: its error is not follower 3's nor that of a run without slip
+    calm = compare(replace(s, disturbances=()), None, seeds=[3], controllers=["regularized"])
+    assert calm["runs"]["regularized"][0]["followers"][1] != result["runs"]["regularized"][0]["followers"][1]
+
+
+def test_cli_compare_on_a_chain_is_cli_reproduce_per_follower(tmp_path):
+    cfg = tmp_path / "chain.yaml"
+    cfg.write_text(yaml.safe_dump({**CHAIN, "duration": 4.0}))
+    assert main(["compare", "--config", str(cfg), "--seeds", "2", "--out", str(tmp_path / "cmp")]) == 0
+    assert main(["reproduce", "--config", str(cfg), "--out", str(tmp_path / "rep")]) == 0
+    runs = json.loads((tmp_path / "cmp" / "runs.json").read_text())
+    reproduced = json.loads((tmp_path / "rep" / "summary.json").read_text())["regularized"]
+    assert runs["seeds"] == [3, 4]
+    assert runs["runs"]["regularized"][0] == reproduced
+    assert len(reproduced["followers"]) == 3

@@ -124,3 +124,26 @@ def test_message_conversions():
     from snpd.ros.analyze import STATE_FIELDS
 
     assert STATE_FIELDS == cv.STATE_FIELDS
+
+
+@pytest.mark.parametrize("config", [
+    {},
+    {"formation": {"shape": "wedge", "followers": 3, "spacing": 0.3}, "ros": {"followers": ["tb3_1", "tb3_2", "tb3_3"]},
+     "path": {"kind": "straight", "speed": 0.1, "initial_pose": [0.4, -0.2, 0.7]}},
+    {"follower_initial": [[-0.9, 0.2, 0.0], [-0.7, -0.6, 3.0]], "ros": {"followers": ["tb3_1", "tb3_2"]},
+     "path": {"kind": "figure_eight", "size": 0.8, "period": 60}},
+], ids=["default", "wedge", "per_follower"])
+def test_twin_starts_robots_where_the_simulator_does(config):
+    pytest.importorskip("rclpy")
+    from dataclasses import replace
+
+    from snpd.experiments.build import run_scenario
+    from snpd.ros.twin import initial_poses
+
+    settings = settings_from_dict(config)
+    start = initial_poses(settings)
+    # the simulator records each step's poses before the robots move: row 0 is where they started
+    series = run_scenario(replace(settings.scenario, duration=0.1), settings.base_dir)
+    expected = np.concatenate([series["leader_pose"][:1], series["follower_pose"][0]])
+    assert start.shape == (1 + len(settings.ros.followers), 3)
+    np.testing.assert_array_equal(start, expected)

@@ -25,14 +25,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiments.build import follower_starts, formation_of, run_scenario, schedule_of, slip_schedule
+from snpd.experiments.build import build_run, formation_of, run_scenario
 from snpd.experiments.metrics import follower_metrics_many, run_summary, string_stability, summarize
 from snpd.experiments.scenario import Scenario
-from snpd.control.formation import FormationController, NeuronParams, world_pose
-from snpd.control.neuron import SNPD
-from snpd.sim.measurement import BatchModelCamera
-from snpd.sim.loop import simulate
-from snpd.sim.paths import make_path
 
 __all__ = ["run_batch", "simulate_group", "group_key", "group_keys", "resolve_engine", "compiled_available", "control_steps", "ENGINES"]
 
@@ -115,13 +110,6 @@ def resolve_engine(engine: str, steps: int = 0) -> str:
     return "compiled" if steps >= AUTO_MIN_STEPS or module.is_cached() else "numpy"
 
 
-def _neurons(params: Sequence[NeuronParams]) -> SNPD:
-    col = lambda name: np.array([getattr(p, name) for p in params], dtype=float)  # noqa: E731
-    # (B, 1): one value per run, broadcast over its followers
-    return SNPD(R=col("R")[:, None], eta=col("eta")[:, None], lam=col("lam")[:, None],
-                P0=col("P0")[:, None], Q=col("Q")[:, None], w0=col("w0")[:, None])
-
-
 def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engine: str = "auto") -> dict[str, np.ndarray]:
     """Simulate scenarios of one group (equal :func:`group_key`) in lockstep; series have axes
     (time, run, ...). The compiled engine records metrics only."""
@@ -132,29 +120,11 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engin
 
 
 def _simulate(scenarios: Sequence[Scenario], record: str, engine: str) -> dict[str, np.ndarray]:
-    """One group on a resolved engine ("compiled" or "numpy")."""
-    s0 = scenarios[0]
-    if s0.camera_kind != "model":
-        raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
-    if engine == "compiled" and (record != "metrics" or s0.controller.leader_velocity != "commanded"):
+    """One group on a resolved engine ("compiled" or "numpy"); each run's SNPD has its own parameters."""
+    run = build_run(scenarios)
+    if engine == "compiled" and (record != "metrics" or scenarios[0].controller.leader_velocity != "commanded"):
         engine = "numpy"  # what the compiled engine does not do
-    path = make_path(s0.path)
-    form = formation_of(s0)
-    rel0 = np.stack([follower_starts(s, form) for s in scenarios])
-    follower0 = world_pose(np.asarray(path.initial_pose), rel0)
-    controller = FormationController(
-        s0.controller,
-        neuron_x=_neurons([s.controller.neuron_x for s in scenarios]),
-        neuron_y=_neurons([s.controller.neuron_y for s in scenarios]),
-    )
-    camera = BatchModelCamera([s.camera for s in scenarios], [np.random.default_rng(s.seed) for s in scenarios])
-    tau = np.array([s.robot.wheel_time_constant for s in scenarios])
-    args = (path, follower0, controller, camera, s0.duration, s0.camera.rate, s0.robot)
-    shared = dict(wheel_time_constant=tau, parents=form.parents, references=schedule_of(s0, form).at,
-                  slip=slip_schedule(s0.disturbances, form.n + 1))
-    if engine == "compiled":
-        return _compiled_module().simulate_compiled(*args, **shared)
-    return simulate(*args, record=record, **shared)
+    return run.simulate(record, engine)
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:

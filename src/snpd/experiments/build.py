@@ -1,24 +1,34 @@
-"""Building a run from a :class:`~snpd.experiments.scenario.Scenario`: leader path, robots, camera,
-formation, schedules and controllers, and simulating it."""
+"""Building a run from a :class:`~snpd.experiments.scenario.Scenario`, once for every caller: the
+leader path, the robots' start poses, who follows whom, the references and wheel slip over time, the
+camera and its random stream, and the controller (:func:`build_run`; :func:`wire` without the camera
+and controller). Single runs, lockstep batches, ``snpd compare`` and the ROS twin all build here.
+
+The Scenario's path, render, formation, formation_switches and disturbances fields are read only by
+the helpers at the top (:func:`slip_schedule` to :func:`render_options`)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
-from snpd.control.formation import FormationController, world_pose
+from snpd.control.formation import FormationController, NeuronParams, world_pose
+from snpd.control.neuron import SNPD
 from snpd.control.shapes import Formation, ReferenceSchedule, formation_from_spec
 from snpd.errors import ParameterError
-from snpd.sim.loop import run_formation
-from snpd.sim.measurement import ModelCamera, OdometryPoses
-from snpd.sim.paths import make_path
+from snpd.sim.loop import run_formation, simulate
+from snpd.sim.measurement import BatchModelCamera, ModelCamera, OdometryPoses
+from snpd.sim.paths import LeaderPath, make_path
 
 if TYPE_CHECKING:
     from snpd.experiments.scenario import Scenario
 
-__all__ = ["run_scenario", "formation_of", "schedule_of", "follower_starts", "slip_schedule"]
+__all__ = [
+    "Run", "Wiring", "build_run", "wire", "run_scenario", "per_run_neurons",
+    "formation_of", "schedule_of", "follower_starts", "slip_schedule", "path_of", "render_options",
+]
 
 
 def slip_schedule(disturbances: Any, n_robots: int):
@@ -93,7 +103,22 @@ def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
     place = form.positions() - [s.controller.d, 0.0] + np.asarray(s.initial_offset, dtype=float)
     return np.column_stack([place, np.zeros(form.n)])
 
+def path_of(s: Scenario, base_dir: str | Path | None = None) -> LeaderPath:
+    """The lead robot's path (a file path in ``s.path`` is relative to ``base_dir``)."""
+    return make_path(s.path, base_dir)
+
+def render_options(s: Scenario) -> tuple[dict[str, Any], float]:
+    """``(options of snpd.sim.render.make_rendered_camera, frame loss)`` of the rendered camera."""
+    from snpd.experiments.scenario import RENDER_DEFAULTS  # scenario imports this module
+
+    opts = dict(s.render)
+    if "center" in opts:
+        opts["center"] = tuple(opts["center"])
+    return opts, opts.pop("frame_loss", RENDER_DEFAULTS["frame_loss"])
+
 def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
+    """The camera of one run: the noise model, wheel odometry, or rendered frames through the
+    AprilTag pipeline."""
     if s.camera_kind == "model":
         return ModelCamera(s.camera, rng)
     if s.camera_kind == "odometry":
@@ -102,32 +127,139 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
         from snpd.sim.render import make_rendered_camera
     except ImportError as exc:  # the optional vision dependencies
         raise ParameterError("camera_kind", "render", f"needs the vision extra (pip install 'snpd[vision]'): {exc}") from exc
-    opts = dict(s.render)
-    if "center" in opts:
-        opts["center"] = tuple(opts["center"])
-    from snpd.experiments.scenario import RENDER_DEFAULTS
-
-    loss = opts.pop("frame_loss", RENDER_DEFAULTS["frame_loss"])
+    opts, loss = render_options(s)
     try:
         return make_rendered_camera(
             n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames, drop_probability=loss, **opts,
         )
     except TypeError as exc:
-        raise ParameterError("render", s.render, str(exc)) from exc
+        raise ParameterError("render", opts, str(exc)) from exc
 
-def run_scenario(
-    s: Scenario, base_dir: str | Path | None = None, controller: FormationController | None = None
-) -> dict[str, np.ndarray]:
+def per_run_neurons(scenarios: Sequence[Scenario]) -> tuple[SNPD, SNPD]:
+    """The x and y SNPD of a batch: every parameter an array ``(B, 1)``, one value per run,
+    broadcast over its followers."""
+    def one(params: Sequence[NeuronParams]) -> SNPD:
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(p, name) for p in params], dtype=float)[:, None]
+
+        return SNPD(R=col("R"), eta=col("eta"), lam=col("lam"), P0=col("P0"), Q=col("Q"), w0=col("w0"))
+
+    return one([s.controller.neuron_x for s in scenarios]), one([s.controller.neuron_y for s in scenarios])
+
+
+@dataclass(frozen=True, eq=False)
+class Wiring:
+    """What scenarios decide before a run starts, without any randomness: the lead robot's path and
+    start, each follower's world start pose, who follows whom, the references and the wheel slip
+    over time, and the wheel lags. For ``B`` runs of one group (a single run: ``B = 1``)."""
+
+    path: LeaderPath
+    formation: Formation
+    schedule: ReferenceSchedule
+    slip: Callable[[float], np.ndarray] | None  # (n_robots, 2) per time; None: no slip
+    leader_start: np.ndarray  # (3,) world pose, shared by the group (its path's start)
+    follower_starts: np.ndarray  # (B, n_followers, 3) world poses
+    wheel_time_constant: np.ndarray | None  # (B,) per run; None: the robot parameters' (a single run)
+
+    @property
+    def initial_poses(self) -> np.ndarray:
+        """World start poses ``(B, 1 + n_followers, 3)``, the lead robot first."""
+        lead = np.broadcast_to(self.leader_start, (self.follower_starts.shape[0], 1, 3))
+        return np.concatenate([lead, self.follower_starts], axis=1)
+
+
+def wire(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | None = None) -> Wiring:
+    """The :class:`Wiring` of one scenario, or of scenarios of one group
+    (:func:`snpd.experiments.batch.group_key`: the first one's path, formation, switches and
+    disturbances stand for all; start poses and wheel lags are each run's own)."""
+    group, single = _group(scenarios)
+    s0 = group[0]
+    path = path_of(s0, base_dir)
+    form = formation_of(s0)
+    lead = np.asarray(path.initial_pose, dtype=float)
+    rel = np.stack([follower_starts(s, form) for s in group])  # (B, n_followers, 3), leader's start frame
+    tau = None if single else np.array([s.robot.wheel_time_constant for s in group])
+    return Wiring(path, form, schedule_of(s0, form), slip_schedule(s0.disturbances, form.n + 1),
+                  lead, world_pose(lead, rel), tau)
+
+
+def _group(scenarios: Scenario | Sequence[Scenario]) -> tuple[list[Scenario], bool]:
+    """``(the scenarios as a list, whether a single Scenario was given)``."""
+    from snpd.experiments.scenario import Scenario  # scenario imports this module
+
+    single = isinstance(scenarios, Scenario)
+    group = [scenarios] if single else list(scenarios)
+    if not group:
+        raise ParameterError("scenarios", len(group), "need at least one scenario")
+    return group, single
+
+
+Neurons = Callable[[], tuple[Any, Any]] | tuple[Any, Any]
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """A run, or a lockstep batch of runs, ready to simulate: its :class:`Wiring`, camera and
+    controller. The camera and the controller hold the run's state (random streams, weights): a
+    ``Run`` simulates once."""
+
+    wiring: Wiring
+    camera: Any  # one run's camera, or a BatchModelCamera
+    controller: FormationController
+    scenario: Scenario  # the (first) scenario: duration, rates, robot
+    single: bool  # built from one Scenario: series without a run axis
+
+    def simulate(self, record: str = "full", engine: str = "numpy") -> dict[str, np.ndarray]:
+        """The time series of :func:`snpd.sim.loop.run_formation` (a single run) or, for a batch,
+        of :func:`snpd.sim.loop.simulate` with ``record`` (axes time, run, ...) or of
+        :func:`snpd.sim.compiled.simulate_compiled` (``engine="compiled"``: metrics only)."""
+        w, s = self.wiring, self.scenario
+        args = (w.path, w.follower_starts[0] if self.single else w.follower_starts, self.controller, self.camera,
+                s.duration, s.camera.rate, s.robot)
+        shared = dict(leader_initial=w.leader_start, parents=w.formation.parents, references=w.schedule.at, slip=w.slip)
+        if self.single:
+            if record != "full":
+                raise ParameterError("record", record, "a single run records every series ('full')")
+            if engine != "numpy":
+                raise ParameterError("engine", engine, "a single run runs on numpy")
+            return run_formation(*args, **shared)
+        if engine == "compiled":
+            from snpd.sim.compiled import simulate_compiled  # numba is an optional extra
+
+            return simulate_compiled(*args, wheel_time_constant=w.wheel_time_constant, **shared)
+        if engine != "numpy":
+            raise ParameterError("engine", engine, "must be 'numpy' or 'compiled'")
+        return simulate(*args, wheel_time_constant=w.wheel_time_constant, record=record, **shared)
+
+
+def build_run(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | None = None,
+              neurons: Neurons | None = None) -> Run:
+    """The :class:`Run` of one scenario, or the lockstep batch of scenarios of one group (see
+    :func:`wire`; a batch needs the model camera).
+
+    Each run's camera draws from ``numpy.random.default_rng(seed)`` of its scenario. ``neurons`` is
+    the x and y neuron pair (an SNPD or a baseline with its interface, shared by a batch's runs and
+    used as given, state and all), or a callable returning a fresh one; by default each scenario's
+    SNPD (a batch's with per-run parameter arrays, :func:`per_run_neurons`)."""
+    group, single = _group(scenarios)
+    s0 = group[0]
+    wiring = wire(scenarios, base_dir)
+    if single:
+        camera = _make_camera(s0, 1 + wiring.formation.n, np.random.default_rng(s0.seed))
+    elif s0.camera_kind != "model":
+        raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
+    else:
+        camera = BatchModelCamera([s.camera for s in group], [np.random.default_rng(s.seed) for s in group])
+    if callable(neurons):
+        neurons = neurons()
+    if neurons is None and not single:
+        neurons = per_run_neurons(group)
+    nx, ny = neurons if neurons is not None else (None, None)
+    return Run(wiring, camera, FormationController(s0.controller, nx, ny), s0, single)
+
+
+def run_scenario(s: Scenario, base_dir: str | Path | None = None, neurons: Neurons | None = None) -> dict[str, np.ndarray]:
     """Simulate the scenario; return the time series of :func:`snpd.sim.loop.run_formation`.
 
-    ``controller`` replaces the scenario's SNPD controller (e.g. a baseline with the same
-    interface); by default it is built from ``s.controller``."""
-    path = make_path(s.path, base_dir)
-    form = formation_of(s)
-    follower0 = world_pose(np.asarray(path.initial_pose), follower_starts(s, form))
-    rng = np.random.default_rng(s.seed)
-    camera = _make_camera(s, 1 + form.n, rng)
-    controller = controller or FormationController(s.controller)
-    return run_formation(path, follower0, controller, camera, s.duration, s.camera.rate, s.robot,
-                         parents=form.parents, references=schedule_of(s, form).at,
-                         slip=slip_schedule(s.disturbances, form.n + 1))
+    ``neurons`` replace the scenario's SNPD (see :func:`build_run`)."""
+    return build_run(s, base_dir, neurons).simulate()

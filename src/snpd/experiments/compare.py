@@ -37,15 +37,10 @@ import numpy as np
 from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
 from snpd.experiments.config import dump_yaml
 from snpd.errors import ParameterError
-from snpd.experiments.build import run_scenario
+from snpd.experiments.build import build_run
 from snpd.experiments.metrics import summarize
 from snpd.experiments.scenario import Scenario, with_lambda
-from snpd.control.formation import FormationController, world_pose
-from snpd.control.neuron import SNPD
 from snpd.report.figures import write_figures
-from snpd.sim.measurement import BatchModelCamera
-from snpd.sim.loop import simulate
-from snpd.sim.paths import make_path
 from snpd.report.sweep_figures import t_quantile
 
 __all__ = [
@@ -81,7 +76,7 @@ METRICS = (
 )
 
 
-def _neuron_pair(name: str, s: Scenario, n_runs: int, converged: Any = None) -> tuple[Any, Any]:
+def _neuron_pair(name: str, s: Scenario, converged: Any = None) -> tuple[Any, Any]:
     nx, ny = s.controller.neuron_x, s.controller.neuron_y
     if name == "regularized":
         return nx.make(), ny.make()
@@ -113,24 +108,16 @@ def simulate_seeds(s: Scenario, seeds: Sequence[int], neurons: Callable[[], tupl
     """Full time series of the scenario with each seed, with the neuron pair ``neurons()``.
 
     With the model camera all seeds run in one lockstep batch (the neurons broadcast over it); a
-    run reproduces :func:`snpd.experiments.build.run_scenario` with that seed. The rendered camera runs
-    seed by seed.
+    run reproduces :func:`snpd.experiments.build.run_scenario` with that seed. Other cameras run
+    seed by seed, each with a fresh pair.
     """
     seeds = [int(b) for b in seeds]
     if not seeds:
         raise ParameterError("seeds", seeds, "need at least one seed")
+    runs = [replace(s, seed=b) for b in seeds]
     if s.camera_kind != "model":
-        out = []
-        for b in seeds:
-            nx, ny = neurons()
-            out.append(run_scenario(replace(s, seed=b), base_dir, FormationController(s.controller, nx, ny)))
-        return out
-    path = make_path(s.path, base_dir)
-    rel0 = np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
-    fol0 = np.broadcast_to(world_pose(np.asarray(path.initial_pose), rel0), (len(seeds),) + rel0.shape)
-    camera = BatchModelCamera([s.camera] * len(seeds), [np.random.default_rng(b) for b in seeds])
-    nx, ny = neurons()
-    series = simulate(path, fol0, FormationController(s.controller, nx, ny), camera, s.duration, s.camera.rate, s.robot)
+        return [build_run(r, base_dir, neurons).simulate() for r in runs]
+    series = build_run(runs, base_dir, neurons).simulate()
     return [{k: (v if k in ("t", "leader_cmd") else v[:, i]) for k, v in series.items()} for i in range(len(seeds))]
 
 
@@ -215,8 +202,13 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
             controllers: Sequence[str] = CONTROLLERS, base_dir: str | Path | None = None,
             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run every controller on ``s`` with every seed; write (if ``out_dir``) ``table.md``,
-    ``table.csv``, ``runs.csv`` (one row per controller and seed), ``summary.json``, ``config.yaml``
-    and Figs 5-7 of the first seed overlaid. Returns the summary."""
+    ``table.csv``, ``runs.csv`` (one row per controller and seed), ``summary.json``, ``runs.json``,
+    ``config.yaml`` and Figs 5-7 of the first seed overlaid.
+
+    The table's metrics are the first follower's. ``runs.json`` holds each controller's run summaries,
+    one per seed (:func:`snpd.experiments.metrics.summarize`, every follower; the SNPD rows' equal
+    ``snpd reproduce``'s for that seed; a baseline's ``lam`` is the scenario's, which it does not use).
+    Returns the summary (what ``summary.json`` holds) with those run summaries under ``"runs"``."""
     for name in controllers:
         if name not in CONTROLLERS:
             raise ParameterError("controllers", name, f"unknown; known: {', '.join(CONTROLLERS)}")
@@ -225,16 +217,19 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
         order.insert(0, "regularized")
     order.sort(key=lambda n: 0 if n == "regularized" else 1)  # its final gains seed pd_converged
     per_run: dict[str, list[dict[str, Any]]] = {}
+    summaries: dict[str, list[dict[str, Any]]] = {}
     first: dict[str, tuple[dict[str, np.ndarray], dict[str, Any]]] = {}
     converged = None
     for name in order:
         if progress:
             progress(name)
-        series = simulate_seeds(s, seeds, lambda: _neuron_pair(name, s, len(seeds), converged), base_dir)
-        rows = []
+        series = simulate_seeds(s, seeds, lambda: _neuron_pair(name, s, converged), base_dir)
+        ran = with_lambda(s, 0.0) if name == "unregularized" else s  # its summary names the lambda it ran with
+        rows, summaries[name] = [], []
         for i, ser in enumerate(series):
-            m, summary = run_metrics(ser, s)
+            m, summary = run_metrics(ser, ran)
             rows.append(m)
+            summaries[name].append(summary)
             if i == 0:
                 first[name] = (ser, summary)
         per_run[name] = rows
@@ -252,6 +247,7 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
         "labels": {n: LABELS[n] for n in agg},
         "metrics": agg,
     }
+    runs = {n: summaries[n] for n in agg}
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -266,10 +262,11 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
                     fw = r["final_weights"]
                     wr.writerow([n, b] + ["" if r[k] is None else f"{r[k]:.6g}" for k in keys]
                                 + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
+        (out / "runs.json").write_text(json.dumps({"seeds": result["seeds"], "runs": runs}, indent=1) + "\n")
         (out / "config.yaml").write_text(dump_yaml(s))
         figs = {LABELS[n] if n not in ("regularized", "unregularized") else n: first[n] for n in CONTROLLERS if n in first}
         write_figures(figs, out, (s.controller.limits.v_max, s.controller.limits.w_max), s.metrics)
-    return result
+    return {**result, "runs": runs}
 
 
 def tune_fixed_pd(s: Scenario, seeds: Sequence[int], kp: Sequence[float], kd: Sequence[float]) -> list[dict[str, Any]]:

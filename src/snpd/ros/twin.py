@@ -31,24 +31,19 @@ from collections import deque
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from snpd.control.formation import world_pose
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
-from snpd.experiments.build import follower_starts
+from snpd.experiments.build import wire
 from snpd.sim.measurement import ModelCamera
-from snpd.sim.paths import make_path
 from snpd.sim.turtlebot3 import TurtleBot3, body_velocity
 
 __all__ = ["TwinNode", "initial_poses", "main"]
 
 
 def initial_poses(settings) -> np.ndarray:
-    """World start poses ``(1 + n_followers, 3)``: the leader at its path's start, followers at
-    ``follower_initial`` (leader frame) — the same placement as :func:`snpd.experiments.build.run_scenario`."""
-    s = settings.scenario
-    lead = np.asarray(make_path(s.path, settings.base_dir).initial_pose, dtype=float)
-    rel = follower_starts(s) if s.formation is not None else np.atleast_2d(np.asarray(s.follower_initial, dtype=float))
-    return np.concatenate([lead[None], world_pose(lead, rel)], axis=0)
+    """World start poses ``(1 + n_followers, 3)``, the leader first: where the simulator starts the
+    scenario's robots (:func:`snpd.experiments.build.wire`)."""
+    return wire(settings.scenario, settings.base_dir).initial_poses[0]
 
 
 class TwinNode(SnpdNode):
