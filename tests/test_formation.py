@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from snpd.checks import wrap_angle
 from snpd.errors import NonFiniteInputError, ParameterError
 from snpd.control.formation import (
     ControllerParams,
@@ -20,7 +21,6 @@ from snpd.control.formation import (
     relative_pose,
     saturate,
     world_pose,
-    wrap_angle,
 )
 
 coord = st.floats(-5.0, 5.0, allow_nan=False)
@@ -42,11 +42,6 @@ def test_eq2_by_hand():
     assert xh == pytest.approx(-1.0, abs=1e-15) and yh == pytest.approx(0.1)
     xh, yh = offset_point(np.array([-0.7, 0.0, 0.0]), 0.1)
     assert (xh, yh) == pytest.approx((-0.6, 0.0))  # the paper's reference x* = -0.6
-
-
-def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle([math.pi, -math.pi, 3 * math.pi, 0.5, -0.5 - 2 * math.pi]),
-                               [math.pi, math.pi, math.pi, 0.5, -0.5])
 
 
 @settings(max_examples=200, deadline=None)

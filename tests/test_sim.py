@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from snpd.checks import wrap_angle
 from snpd.errors import ParameterError
 from snpd.sim.measurement import CameraModelParams, ModelCamera
 from snpd.sim.paths import Circle, FigureEight, Straight, VelocityProfile, Waypoints, make_path
-from snpd.control.formation import wrap_angle
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
 IDEAL = TurtleBot3Params(wheel_time_constant=0.0, command_resolution=0.0, substeps=1)

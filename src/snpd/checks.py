@@ -2,11 +2,15 @@
 
 Each check takes the parameter's name (the full key path where there is one, ``robot.v_max``) and
 its value, returns the value converted (``float``, ``int``, an array) and raises
-:class:`~snpd.errors.ParameterError` naming both otherwise. Booleans are not numbers here: YAML's
-``yes`` must not become 1.0.
+:class:`~snpd.errors.ParameterError` naming both otherwise. Booleans are not numbers here (YAML's
+``yes`` must not become 1.0), nor are strings (``"0.1"`` is a typo in a config, not a number).
 
-:func:`wrap_angle` is the one angle wrap of the project, to (-pi, pi] as DESIGN.md fixes it; it is
-written on components so the compiled batch engine compiles the same function for scalars.
+:func:`wrap` is the one angle wrap of the project, to (-pi, pi] as DESIGN.md fixes it, written on
+components so that the compiled batch engine compiles the same function for scalars;
+:func:`wrap_angle` is the same for anything array-like. It computes ``mod(a + pi, 2 pi) - pi``, the
+formula the simulator has always used, so it is not the identity inside (-pi, pi]: it rounds
+``a + pi`` once (by at most 4.4e-16, half a unit in the last place of 2 pi). An exact wrap would
+change every trajectory in its last bits.
 """
 
 from __future__ import annotations
@@ -62,12 +66,19 @@ def fraction(name: str, value: Any, *, closed_top: bool = False, reason: str | N
     return f
 
 
-def integer(name: str, value: Any, minimum: int | None = None, reason: str | None = None) -> int:
-    """An integer (not a bool, not a float), optionally ``>= minimum``."""
-    why = reason or ("must be an integer" + ("" if minimum is None else f" >= {minimum}"))
+def integer(
+    name: str, value: Any, minimum: int | None = None, reason: str | None = None, *, maximum: int | None = None
+) -> int:
+    """An integer (not a bool, not a float), optionally ``>= minimum`` and ``<= maximum``."""
+    if reason:
+        why = reason
+    elif minimum is not None and maximum is not None:
+        why = f"must be an integer in [{minimum}, {maximum}]"
+    else:
+        why = "must be an integer" + ("" if minimum is None else f" >= {minimum}") + ("" if maximum is None else f" <= {maximum}")
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ParameterError(name, value, why)
-    if minimum is not None and value < minimum:
+    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
         raise ParameterError(name, value, why)
     return int(value)
 
@@ -79,35 +90,60 @@ def boolean(name: str, value: Any) -> bool:
     return bool(value)
 
 
-def choice(name: str, value: Any, options: Sequence[Any]) -> Any:
-    """One of ``options``."""
-    if value not in options:
+def choice(name: str, value: Any, options: Sequence[Any], reason: str | None = None) -> Any:
+    """One of ``options`` (a bool is not the option 1 or 0)."""
+    is_bool = isinstance(value, (bool, np.bool_))
+    if value not in options or (is_bool and not any(isinstance(o, (bool, np.bool_)) for o in options)):
         listed = ", ".join(repr(o) if isinstance(o, str) else str(o) for o in options)
-        raise ParameterError(name, value, f"must be one of {listed}")
+        raise ParameterError(name, value, reason or f"must be one of {listed}")
     return value
 
 
-def number_array(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> np.ndarray:
-    """A finite float array (a number or nested lists of numbers), optionally all > 0 or all >= 0."""
+def _numeric(value: Any) -> bool:
+    """Whether ``value`` is a number, or an array or (nested) lists of numbers: no bools, no strings
+    anywhere (``np.asarray`` would turn ``[True, 0.5]`` and ``"0.5"`` into floats)."""
+    if isinstance(value, (list, tuple)):
+        return all(_numeric(v) for v in value)
+    if is_number(value):
+        return True
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        return False
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number or an array of numbers") from exc
+        arr = np.asarray(value)  # an ndarray or another array-like
+    except (TypeError, ValueError):
+        return False
+    if arr.dtype.kind == "O":
+        return arr.ndim > 0 and all(_numeric(v) for v in arr.flat)
+    return arr.dtype.kind in "iuf"
+
+
+def _float_array(name: str, value: Any, reason: str) -> np.ndarray:
+    if not _numeric(value):
+        raise ParameterError(name, value, reason)
+    try:
+        return np.asarray(value, dtype=float)
+    except ValueError as exc:  # ragged nesting
+        raise ParameterError(name, value, reason) from exc
+
+
+def number_array(
+    name: str, value: Any, *, positive: bool = False, nonneg: bool = False, reason: str | None = None
+) -> np.ndarray:
+    """A finite float array (a number or nested lists of numbers), optionally all > 0 or all >= 0.
+    ``reason`` replaces each of the messages below with one of the caller's."""
+    arr = _float_array(name, value, reason or "must be a number or an array of numbers")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, value, "must be finite")
+        raise ParameterError(name, value, reason or "must be finite")
     if positive and np.any(arr <= 0):
-        raise ParameterError(name, value, "must be > 0")
+        raise ParameterError(name, value, reason or "must be > 0")
     if nonneg and np.any(arr < 0):
-        raise ParameterError(name, value, "must be >= 0")
+        raise ParameterError(name, value, reason or "must be >= 0")
     return arr
 
 
 def pose(name: str, value: Any, reason: str = "must be three finite numbers (x, y, theta)") -> tuple[float, float, float]:
     """A planar pose ``(x, y, theta)`` of finite numbers."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, reason) from exc
+    arr = _float_array(name, value, reason)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ParameterError(name, value, reason)
     return (float(arr[0]), float(arr[1]), float(arr[2]))
@@ -115,10 +151,7 @@ def pose(name: str, value: Any, reason: str = "must be three finite numbers (x, 
 
 def pair(name: str, value: Any, reason: str = "must be two finite numbers") -> tuple[float, float]:
     """Two finite numbers, e.g. a point ``(x, y)``."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, reason) from exc
+    arr = _float_array(name, value, reason)
     if arr.shape != (2,) or not np.all(np.isfinite(arr)):
         raise ParameterError(name, value, reason)
     return (float(arr[0]), float(arr[1]))

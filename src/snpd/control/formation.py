@@ -12,13 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from snpd.elementwise import clip, mod_2pi, select
+from snpd.checks import choice, number_array, positive, wrap, wrap_angle
+from snpd.elementwise import clip, select
 from snpd.errors import NonFiniteInputError, ParameterError
 from snpd.control.neuron import SNPD, validate_neuron_params
 
 __all__ = [
-    "wrap",
-    "wrap_angle",
     "relative_components",
     "rotated_components",
     "offset_components",
@@ -37,17 +36,6 @@ __all__ = [
     "FormationController",
     "LeaderVelocityEstimator",
 ]
-
-
-def wrap(a: Any) -> Any:
-    """Wrap angles to (-pi, pi], on components (arrays or, compiled, scalars)."""
-    w = mod_2pi(a + np.pi) - np.pi
-    return select(w == -np.pi, np.pi, w)
-
-
-def wrap_angle(a: Any) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    return wrap(np.asarray(a, dtype=float))
 
 
 def relative_components(lx: Any, ly: Any, lt: Any, fx: Any, fy: Any, ft: Any) -> tuple[Any, Any, Any]:
@@ -153,16 +141,6 @@ def saturate(v: Any, w: Any, v_max: Any, w_max: Any) -> tuple[np.ndarray, np.nda
         return saturate_components(np.asarray(v, dtype=float), np.asarray(w, dtype=float), v_max, w_max)
 
 
-def _positive(name: str, value: Any) -> float:
-    try:
-        f = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number") from exc
-    if not np.isfinite(f) or f <= 0:
-        raise ParameterError(name, value, "must be a finite number > 0")
-    return f
-
-
 @dataclass(frozen=True)
 class Limits:
     """Command limits applied before a command leaves the controller. Paper Sec. 5: 0.2 m/s, 0.9 rad/s."""
@@ -171,8 +149,8 @@ class Limits:
     w_max: float = 0.9
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "v_max", _positive("limits.v_max", self.v_max))
-        object.__setattr__(self, "w_max", _positive("limits.w_max", self.w_max))
+        object.__setattr__(self, "v_max", positive("limits.v_max", self.v_max))
+        object.__setattr__(self, "w_max", positive("limits.w_max", self.w_max))
 
 
 @dataclass(frozen=True)
@@ -212,15 +190,12 @@ class ControllerParams:
     velocity_filter_tau: float = 0.2
 
     def __post_init__(self) -> None:
-        _positive("controller.d", self.d)
-        ref = np.asarray(self.reference, dtype=float)
-        if ref.shape[-1:] != (2,) or not np.all(np.isfinite(ref)):
-            raise ParameterError("controller.reference", self.reference, "must be finite (x*, y*) pairs")
-        if self.leader_velocity not in ("commanded", "estimated"):
-            raise ParameterError(
-                "controller.leader_velocity", self.leader_velocity, "must be 'commanded' or 'estimated'"
-            )
-        _positive("controller.velocity_filter_tau", self.velocity_filter_tau)
+        positive("controller.d", self.d)
+        why = "must be finite (x*, y*) pairs"
+        if number_array("controller.reference", self.reference, reason=why).shape[-1:] != (2,):
+            raise ParameterError("controller.reference", self.reference, why)
+        choice("controller.leader_velocity", self.leader_velocity, ("commanded", "estimated"))
+        positive("controller.velocity_filter_tau", self.velocity_filter_tau)
 
 
 @dataclass
@@ -253,7 +228,7 @@ class LeaderVelocityEstimator:
     """
 
     def __init__(self, tau: float = 0.2) -> None:
-        self.tau = _positive("tau", tau)
+        self.tau = positive("tau", tau)
         self.reset()
 
     def reset(self) -> None:

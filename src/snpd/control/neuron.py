@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from snpd.checks import number_array
 from snpd.errors import NonFiniteInputError, ParameterError
 
 __all__ = ["SNPD", "neuron_inputs", "neuron_output", "pd_output", "ekf_update", "ekf_components", "validate_neuron_params"]
@@ -116,41 +117,26 @@ def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:
         raise ParameterError(name, M.tolist(), f"must be positive semi-definite (eigenvalues {eig.tolist()})")
 
 
-def _as_float_array(name: str, value: Any) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number or an array of numbers") from exc
-    return arr
-
-
 def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any) -> dict[str, np.ndarray]:
     """Validate SNPD parameters; return them as float arrays. Raises :class:`ParameterError`.
 
     R > 0, eta > 0, 0 <= lam < 1 (each may be an array of per-run values); P0 symmetric positive
     definite 2x2; Q symmetric positive semi-definite 2x2; w0 two finite values >= 0.
     """
-    out = {name: _as_float_array(name, v) for name, v in (("R", R), ("eta", eta), ("lam", lam))}
-    for name, arr in out.items():
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(name, arr.tolist(), "must be finite")
-    if np.any(out["R"] <= 0):
-        raise ParameterError("R", out["R"].tolist(), "must be > 0 (variance of the error noise)")
-    if np.any(out["eta"] <= 0):
-        raise ParameterError("eta", out["eta"].tolist(), "must be > 0 (learning rate)")
-    if np.any(out["lam"] < 0) or np.any(out["lam"] >= 1):
-        raise ParameterError("lam", out["lam"].tolist(), "must satisfy 0 <= lam < 1 (regularization gain)")
-    P0a = _as_float_array("P0", P0)
-    Qa = _as_float_array("Q", Q)
+    out = {
+        "R": number_array("R", R, positive=True, reason="must be finite and > 0 (variance of the error noise)"),
+        "eta": number_array("eta", eta, positive=True, reason="must be finite and > 0 (learning rate)"),
+        "lam": number_array("lam", lam, nonneg=True, reason="must be finite with 0 <= lam < 1 (regularization gain)"),
+    }
+    if np.any(out["lam"] >= 1):
+        raise ParameterError("lam", lam, "must be finite with 0 <= lam < 1 (regularization gain)")
+    P0a = number_array("P0", P0)
+    Qa = number_array("Q", Q)
     check_psd("P0", P0a, definite=True)
     check_psd("Q", Qa, definite=False)
-    w0a = _as_float_array("w0", w0)
+    w0a = number_array("w0", w0, nonneg=True, reason="must be finite and >= 0 (the weights are clamped at zero)")
     if w0a.shape[-1:] != (2,):
         raise ParameterError("w0", w0, f"must have 2 entries (w1, w2), got shape {w0a.shape}")
-    if not np.all(np.isfinite(w0a)):
-        raise ParameterError("w0", w0a.tolist(), "must be finite")
-    if np.any(w0a < 0):
-        raise ParameterError("w0", w0a.tolist(), "must be >= 0 (the weights are clamped at zero)")
     out.update(P0=P0a, Q=Qa, w0=w0a)
     return out
 

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from snpd.checks import boolean, choice, integer, nonnegative, number, pair, positive
 from snpd.errors import ParameterError
 
 __all__ = ["Formation", "preset", "formation_from_spec", "ReferenceSchedule", "SHAPES", "smoothstep"]
@@ -38,12 +39,11 @@ class Formation:
         if n == 0 or len(self.references) != n:
             raise ParameterError("formation.followers", n, "needs one (leader, reference) per follower, at least one")
         for j, p in enumerate(self.parents, start=1):
-            if not isinstance(p, int) or isinstance(p, bool) or not 0 <= p <= n or p == j:
-                raise ParameterError(f"formation.followers[{j - 1}].leader", p,
-                                     f"must be 0 (the lead robot) or another follower 1..{n}")
+            name, why = f"formation.followers[{j - 1}].leader", f"must be 0 (the lead robot) or another follower 1..{n}"
+            if integer(name, p, 0, why, maximum=n) == j:
+                raise ParameterError(name, p, why)
         for j, r in enumerate(self.references):
-            if len(r) != 2 or not all(math.isfinite(float(v)) for v in r):
-                raise ParameterError(f"formation.followers[{j}].reference", r, "must be a finite (x*, y*) pair")
+            pair(f"formation.followers[{j}].reference", r, "must be a finite (x*, y*) pair")
         for j in range(1, n + 1):  # every follower must reach the lead robot
             seen, k = set(), j
             while k != 0:
@@ -70,14 +70,10 @@ class Formation:
 
 
 def preset(shape: str, n: int, spacing: float = 0.5, chain: bool = False) -> Formation:
-    if shape not in SHAPES:
-        raise ParameterError("formation.shape", shape, f"must be one of {', '.join(SHAPES)} (or give followers)")
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise ParameterError("formation.followers", n, "must be an integer >= 1")
-    if not (isinstance(spacing, (int, float)) and math.isfinite(spacing) and spacing > 0):
-        raise ParameterError("formation.spacing", spacing, "must be a finite distance > 0")
-    s = float(spacing)
-    if chain and shape != "column":
+    choice("formation.shape", shape, SHAPES, f"must be one of {', '.join(SHAPES)} (or give followers)")
+    integer("formation.followers", n, 1)
+    s = positive("formation.spacing", spacing, "must be a finite distance > 0")
+    if boolean("formation.chain", chain) and shape != "column":
         raise ParameterError("formation.chain", chain, "only the column preset can be a chain")
     if shape == "column":
         if chain:
@@ -110,7 +106,7 @@ def formation_from_spec(spec: dict[str, Any]) -> Formation:
             if not isinstance(f, dict) or set(f) - {"leader", "reference"} or "reference" not in f:
                 raise ParameterError(f"formation.followers[{j}]", f, "must be {leader: index, reference: [x, y]}")
             parents.append(f.get("leader", 0))
-            refs.append(tuple(float(v) for v in f["reference"]))
+            refs.append(pair(f"formation.followers[{j}].reference", f["reference"], "must be a finite (x*, y*) pair"))
         return Formation(tuple(parents), tuple(refs))
     known = {"shape", "followers", "spacing", "chain"}
     for key in spec:
@@ -118,7 +114,7 @@ def formation_from_spec(spec: dict[str, Any]) -> Formation:
             raise ParameterError(f"formation.{key}", spec[key], f"unknown key; known keys: {', '.join(sorted(known))}")
     if "shape" not in spec:
         raise ParameterError("formation.shape", None, "give a shape (with followers and spacing) or a list of followers")
-    return preset(spec["shape"], spec.get("followers", 1), spec.get("spacing", 0.5), bool(spec.get("chain", False)))
+    return preset(spec["shape"], spec.get("followers", 1), spec.get("spacing", 0.5), spec.get("chain", False))
 
 
 def smoothstep(x: Any) -> np.ndarray:
@@ -136,10 +132,10 @@ class ReferenceSchedule:
         self.start = start
         last = -math.inf
         for i, (t, f, blend) in enumerate(switches):
-            if not (math.isfinite(t) and t > last):
-                raise ParameterError(f"formation_switches[{i}].time", t, "switch times must be finite and increasing")
-            if not (math.isfinite(blend) and blend >= 0):
-                raise ParameterError(f"formation_switches[{i}].blend", blend, "must be a finite duration >= 0")
+            why = "switch times must be finite and increasing"
+            if number(f"formation_switches[{i}].time", t, why) <= last:
+                raise ParameterError(f"formation_switches[{i}].time", t, why)
+            nonnegative(f"formation_switches[{i}].blend", blend, "must be a finite duration >= 0")
             if f.parents != start.parents:
                 raise ParameterError(f"formation_switches[{i}]", f.parents, f"must keep the leaders {start.parents}")
             last = t

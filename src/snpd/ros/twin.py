@@ -31,6 +31,7 @@ from collections import deque
 import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+from snpd.checks import wrap_angle
 from snpd.control.formation import world_pose
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
@@ -124,7 +125,7 @@ class TwinNode(SnpdNode):
             vel = None
             if self.prev is not None and now > self.prev[0]:
                 d = true - self.prev[1]
-                d[:, 2] = np.arctan2(np.sin(d[:, 2]), np.cos(d[:, 2]))
+                d[:, 2] = wrap_angle(d[:, 2])
                 vel = d / (now - self.prev[0])
             self.prev = (now, true.copy())
             delay = max(0, self.settings.scenario.camera.latency_frames - 1)

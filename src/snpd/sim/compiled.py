@@ -29,7 +29,8 @@ import numpy as np
 from numba import types
 from numba.extending import overload, register_jitable
 
-from snpd import elementwise
+from snpd import checks, elementwise
+from snpd.checks import wrap
 from snpd.control import formation, neuron
 from snpd.control.formation import (
     FormationController, command_components, offset_components, relative_components, rotated_components, saturate_components,
@@ -40,8 +41,7 @@ from snpd.sim.measurement import BatchModelCamera, draw_index, draws_per_frame, 
 from snpd.sim.noise import normal
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import (
-    TurtleBot3Params, body_components, firmware_command, integrate_components, lag_factors,
-    wheel_components, wrap_heading,
+    TurtleBot3Params, body_components, firmware_command, integrate_components, lag_factors, wheel_components,
 )
 
 __all__ = ["simulate_compiled", "set_threads", "cache_dir", "is_cached"]
@@ -85,10 +85,10 @@ def _normal_quantile_scalar(u):
 
 
 for _fn in (
-    elementwise.clip, neuron.pd_output, neuron.ekf_components, formation.wrap, formation.relative_components, formation.rotated_components,
+    elementwise.clip, checks.wrap, neuron.pd_output, neuron.ekf_components, formation.relative_components, formation.rotated_components,
     formation.offset_components, formation.command_components, formation.saturate_components,
     turtlebot3.quantize, turtlebot3.firmware_command, turtlebot3.wheel_components, turtlebot3.body_components,
-    turtlebot3.integrate_components, turtlebot3.wrap_heading, noise.mix64, noise.uniform, noise.quantile_central, noise.quantile_tail, noise.normal,
+    turtlebot3.integrate_components, noise.mix64, noise.uniform, noise.quantile_central, noise.quantile_tail, noise.normal,
     measurement.draws_per_frame, measurement.draw_index, measurement.kept_frame,
 ):
     register_jitable(error_model="numpy")(_fn)  # no zero-division checks: inf and NaN as numpy
@@ -103,7 +103,7 @@ def cache_dir() -> Path:
     base = os.environ.get("SNPD_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "snpd")
     digest = hashlib.sha256(numba.__version__.encode())
-    for module in (elementwise, neuron, formation, turtlebot3, noise, measurement, sys.modules[__name__]):
+    for module in (elementwise, checks, neuron, formation, turtlebot3, noise, measurement, sys.modules[__name__]):
         digest.update(Path(module.__file__).read_bytes())
     return Path(base) / f"numba-{digest.hexdigest()[:16]}"
 
@@ -169,7 +169,7 @@ def _advance(x, y, th, wl, wr, cmd_v, cmd_w, sl, sr, L, h, substeps, radius, sep
         dv, dw = body_components(gl, gr, radius, separation, sl, sr)
         x, y, th = integrate_components(x, y, th, v_t, w_t, dv, dw, L, h)
         wl, wr = tl + gl * e_end, tr + gr * e_end
-    return x, y, wrap_heading(th), wl, wr
+    return x, y, wrap(th), wl, wr
 
 
 @_cached_jit()
@@ -235,7 +235,7 @@ def _kernel(
                 for c in range(3):
                     true_rc = leader_track[k, lt, c] if r == 0 else pose[r - 1, c]
                     ring[slot, r, c] = true_rc + sigma[b, r, c] * z[3 * r + c]
-                ring[slot, r, 2] = wrap_heading(ring[slot, r, 2])
+                ring[slot, r, 2] = wrap(ring[slot, r, 2])
             kept[slot] = kept_frame(key, kk, per_frame, drop[b])
             read = slot + 1 if slot + 1 < size else 0  # the frame exposed latency = size - 1 frames ago
             valid = k >= latency[b] and kept[read]

@@ -21,6 +21,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from snpd.checks import choice
 from snpd.control.formation import FormationController, offset_point, relative_pose
 from snpd.sim.measurement import ModelCamera
 from snpd.sim.paths import LeaderPath
@@ -110,8 +111,7 @@ def simulate(
     wheel lag, shape ``(B,)``. Every series has time as its first axis and then the batch axis.
     ``record="metrics"`` keeps only :data:`METRIC_FIELDS`.
     """
-    if record not in ("full", "metrics"):
-        raise ValueError(f"record={record!r}: must be 'full' or 'metrics'")
+    choice("record", record, ("full", "metrics"))
     robot = robot or TurtleBot3Params()
     dt = 1.0 / rate
     n_steps = int(round(duration * rate))

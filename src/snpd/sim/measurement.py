@@ -28,9 +28,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from snpd.checks import fraction, integer, number_array, positive, wrap
 from snpd.errors import ParameterError
 from snpd.sim.noise import key_from, normal, uniform
-from snpd.sim.turtlebot3 import wrap_heading
 
 __all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses", "draws_per_frame", "draw_index", "kept_frame"]
 
@@ -44,17 +44,11 @@ class CameraModelParams:
     drop_probability: float = 0.01
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.rate, (int, float)) and np.isfinite(self.rate) and self.rate > 0):
-            raise ParameterError("camera.rate", self.rate, "must be a finite number > 0 (Hz)")
-        if not (isinstance(self.latency_frames, int) and not isinstance(self.latency_frames, bool) and self.latency_frames >= 0):
-            raise ParameterError("camera.latency_frames", self.latency_frames, "must be an integer >= 0")
+        positive("camera.rate", self.rate, "must be a finite number > 0 (Hz)")
+        integer("camera.latency_frames", self.latency_frames, 0)
         for name in ("noise_xy", "noise_theta"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-                raise ParameterError(f"camera.{name}", getattr(self, name), "must be finite and >= 0 (standard deviation)")
-        p = self.drop_probability
-        if not (isinstance(p, (int, float)) and 0 <= p < 1):
-            raise ParameterError("camera.drop_probability", p, "must be in [0, 1)")
+            number_array(f"camera.{name}", getattr(self, name), nonneg=True, reason="must be finite and >= 0 (standard deviation)")
+        fraction("camera.drop_probability", self.drop_probability)
 
     @property
     def period(self) -> float:
@@ -127,7 +121,7 @@ class BatchModelCamera:
         kk = np.full(1, k, dtype=np.uint64)  # arrays: numpy wraps them silently
         z = normal(self.keys[:, None], draw_index(kk, per_frame, self._draws)).reshape(B, n_robots, 3)
         noisy = true_poses + self._sigma * z
-        noisy[..., 2] = wrap_heading(noisy[..., 2])
+        noisy[..., 2] = wrap(noisy[..., 2])
         self._noisy[k % self._size] = noisy
         self._kept[k % self._size] = kept_frame(self.keys, kk, per_frame, self.drop_probability)
         slot = (k - self.latency) % self._size
@@ -161,9 +155,7 @@ class OdometryPoses:
     uses_odometry = True
 
     def __init__(self, latency_frames: int = 1, n_runs: int = 1) -> None:
-        if not (isinstance(latency_frames, int) and latency_frames >= 0):
-            raise ParameterError("odometry.latency_frames", latency_frames, "must be an integer >= 0")
-        self.latency_frames = latency_frames
+        self.latency_frames = integer("odometry.latency_frames", latency_frames, 0)
         self._queue: list[np.ndarray] = []
         self._n = n_runs
 

@@ -25,12 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from snpd.elementwise import clip, mod_2pi
+from snpd.checks import integer, nonnegative, number_array, positive, wrap
+from snpd.elementwise import clip
 from snpd.errors import ParameterError
 
 __all__ = [
     "TurtleBot3Params", "RobotState", "TurtleBot3", "quantize", "firmware_command", "wheel_speeds", "body_velocity",
-    "wheel_components", "body_components", "lag_factors", "integrate_components", "wrap_heading",
+    "wheel_components", "body_components", "lag_factors", "integrate_components",
 ]
 
 
@@ -46,15 +47,10 @@ class TurtleBot3Params:
 
     def __post_init__(self) -> None:
         for name in ("wheel_radius", "wheel_separation", "v_max", "w_max"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
-                raise ParameterError(f"robot.{name}", value, "must be a finite number > 0")
+            positive(f"robot.{name}", getattr(self, name))
         for name in ("command_resolution", "wheel_time_constant"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-                raise ParameterError(f"robot.{name}", value, "must be a finite number >= 0 (0 disables it)")
-        if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            raise ParameterError("robot.substeps", self.substeps, "must be an integer >= 1")
+            nonnegative(f"robot.{name}", getattr(self, name), "must be a finite number >= 0 (0 disables it)")
+        integer("robot.substeps", self.substeps, 1)
 
 
 def quantize(x: Any, resolution: float) -> Any:
@@ -136,13 +132,8 @@ def integrate_components(
     return x_new, y_new, th + w_t * h + dw * g_end
 
 
-def wrap_heading(th: Any) -> Any:
-    """The simulator's heading wrap to [-pi, pi)."""
-    return mod_2pi(th + np.pi) - np.pi
-
-
 def _wrap(pose: np.ndarray) -> np.ndarray:
-    pose[..., 2] = wrap_heading(pose[..., 2])
+    pose[..., 2] = wrap(pose[..., 2])
     return pose
 
 
@@ -167,12 +158,13 @@ class TurtleBot3:
         """``wheel_time_constant`` overrides ``params.wheel_time_constant`` with one value per robot
         (an array broadcastable to the batch shape), for batches of runs with different lags."""
         self.params = params or TurtleBot3Params()
-        pose = np.array(initial_pose, dtype=float)
-        if pose.shape[-1:] != (3,) or not np.all(np.isfinite(pose)):
-            raise ParameterError("initial_pose", initial_pose, "must be finite (x, y, theta)")
-        tau = np.asarray(self.params.wheel_time_constant if wheel_time_constant is None else wheel_time_constant, dtype=float)
-        if not np.all(np.isfinite(tau)) or np.any(tau < 0):
-            raise ParameterError("robot.wheel_time_constant", tau.tolist(), "must be finite and >= 0")
+        why = "must be finite (x, y, theta)"
+        pose = number_array("initial_pose", initial_pose, reason=why).copy()  # the robot's own state
+        if pose.shape[-1:] != (3,):
+            raise ParameterError("initial_pose", initial_pose, why)
+        tau = number_array("robot.wheel_time_constant",
+                           self.params.wheel_time_constant if wheel_time_constant is None else wheel_time_constant,
+                           nonneg=True, reason="must be finite and >= 0 (0 disables it)")
         self._tau = np.broadcast_to(tau, pose.shape[:-1])[..., None]  # per robot, against the wheel axis
         self._factors: tuple[float, tuple[np.ndarray, ...]] | None = None
         self.slip = np.zeros(pose.shape[:-1] + (2,))
