@@ -108,7 +108,7 @@ def run_pipeline(imgs, finder, localizer) -> tuple[float, np.ndarray, np.ndarray
 
 
 def accuracy(poses: np.ndarray, found: np.ndarray, truth: np.ndarray) -> dict[str, float]:
-    from snpd.vision import wrap_angle
+    from snpd.checks import wrap_angle
 
     e = poses[found] - truth[found]
     pos = np.hypot(e[:, 0], e[:, 1]) * 1e3

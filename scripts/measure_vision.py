@@ -29,8 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "vision")
 def measure(backend: str, frames: int, seed: int) -> dict:
     from conftest import random_scene  # the in-view scene sampler shared with the tests
 
+    from snpd.checks import wrap_angle
     from snpd.sim.render import OverheadRenderer
-    from snpd.vision import Localizer, TagDetector, calibrate_world_from_camera, wrap_angle
+    from snpd.vision import Localizer, TagDetector, calibrate_world_from_camera
 
     rng = np.random.default_rng(seed)
     r = OverheadRenderer(3, None, rng)

@@ -13,7 +13,7 @@ from snpd.experiments.config import ConfigError  # noqa: E402
 from snpd.experiments.scenario import RENDER_DEFAULTS, Scenario  # noqa: E402
 from snpd.ros.settings import load_settings, resolved_dict, settings_from_dict  # noqa: E402
 from snpd.ros.vision_plugins import make_locate, make_render  # noqa: E402
-from snpd.vision import wrap_angle  # noqa: E402
+from snpd.checks import wrap_angle  # noqa: E402
 
 ROBOTS = ("tb3_0", "tb3_1")
 # both robots well inside the view of the default rendered camera (3 m over (0, 0.75)), away from

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from snpd.errors import ParameterError
-from snpd.vision import CameraModel, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix, wrap_angle
+from snpd.checks import wrap_angle
+from snpd.vision import CameraModel, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix
 
 
 def test_defaults_are_the_papers_intrinsics():

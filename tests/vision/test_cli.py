@@ -13,7 +13,8 @@ import yaml
 
 from snpd.cli import vision as cli_vision
 from snpd.sim.render import OverheadRenderer, RenderOptions
-from snpd.vision import RobotTag, TagMount, wrap_angle
+from snpd.checks import wrap_angle
+from snpd.vision import RobotTag, TagMount
 
 
 def run(argv, capsys):

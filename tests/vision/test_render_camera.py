@@ -8,9 +8,9 @@ import time
 import numpy as np
 import pytest
 
+from snpd.checks import wrap_angle
 from snpd.errors import ParameterError
 from snpd.sim.render import make_rendered_camera, render_frame
-from snpd.vision import wrap_angle
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from snpd.checks import pose as planar_pose, positive
 from snpd.errors import ParameterError
 from snpd.vision.camera import CameraModel, invert_transform, planar_to_matrix
 from snpd.vision.detect import Detection
@@ -26,10 +27,7 @@ __all__ = ["Calibration", "calibrate_world_from_camera", "reference_tag_matrix"]
 
 def reference_tag_matrix(pose: Any) -> np.ndarray:
     """``wT_ref`` of a face-up tag lying on the floor at planar pose ``(x, y, theta)``."""
-    arr = np.asarray(pose, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ParameterError("reference_tag.pose", pose, "must be three finite numbers [x, y, theta]")
-    T = planar_to_matrix(arr, z=0.0)
+    T = planar_to_matrix(planar_pose("reference_tag.pose", pose, "must be three finite numbers [x, y, theta]"), z=0.0)
     T[:3, :3] = T[:3, :3] @ FACE_UP
     return T
 
@@ -48,8 +46,7 @@ def calibrate_world_from_camera(frames: Sequence[Sequence[Detection]], camera: C
     import cv2
 
     wT_ref = reference_tag_matrix(pose)
-    if isinstance(tag_size, bool) or not isinstance(tag_size, (int, float)) or not tag_size > 0:
-        raise ParameterError("reference_tag.size", tag_size, "must be a number > 0 (edge of the black square, m)")
+    positive("reference_tag.size", tag_size, "must be a finite number > 0 (edge of the black square, m)")
     corners = []
     for dets in frames:
         mine = [d for d in dets if d.tag_id == tag_id and d.hamming == 0]

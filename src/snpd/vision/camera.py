@@ -27,20 +27,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from snpd.checks import integer, number, number_array, positive, wrap
 from snpd.errors import ParameterError
 
 __all__ = [
-    "CameraModel", "PAPER_INTRINSICS", "wrap_angle", "planar_to_matrix", "matrix_to_planar",
+    "CameraModel", "PAPER_INTRINSICS", "planar_to_matrix", "matrix_to_planar",
     "check_transform", "rot_x", "rot_z", "look_at", "invert_transform",
 ]
 
 PAPER_INTRINSICS = {"fx": 623.71, "fy": 623.71, "cx": 317.97864, "cy": 257.93234, "width": 640, "height": 480}
-
-
-def wrap_angle(a: Any) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    a = np.asarray(a, dtype=float)
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
 def rot_x(a: float) -> np.ndarray:
@@ -65,7 +60,7 @@ def planar_to_matrix(pose: Any, z: float = 0.0) -> np.ndarray:
 def matrix_to_planar(T: Any) -> np.ndarray:
     """Planar pose of a 4x4 transform: position x, y and the heading of its x axis on the floor."""
     T = np.asarray(T, dtype=float)
-    return np.array([T[0, 3], T[1, 3], float(wrap_angle(math.atan2(T[1, 0], T[0, 0])))])
+    return np.array([T[0, 3], T[1, 3], float(wrap(math.atan2(T[1, 0], T[0, 0])))])
 
 
 def invert_transform(T: Any) -> np.ndarray:
@@ -117,29 +112,6 @@ def look_at(position: Any, target: Any, up: Any = (0.0, 1.0, 0.0)) -> np.ndarray
     return T
 
 
-def _number(name: str, value: Any, positive: bool = False, nonneg: bool = False) -> float:
-    """A finite number (> 0 with ``positive``, >= 0 with ``nonneg``), else ParameterError naming it."""
-    if isinstance(value, bool):
-        raise ParameterError(name, value, "must be a number")
-    try:
-        f = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number") from exc
-    if not math.isfinite(f):
-        raise ParameterError(name, value, "must be finite")
-    if positive and f <= 0:
-        raise ParameterError(name, value, "must be > 0")
-    if nonneg and f < 0:
-        raise ParameterError(name, value, "must be >= 0")
-    return f
-
-
-def _int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ParameterError(name, value, "must be a positive integer")
-    return int(value)
-
-
 @dataclass(frozen=True)
 class CameraModel:
     """Intrinsics, distortion and image size of one camera. Validated on construction."""
@@ -156,18 +128,16 @@ class CameraModel:
     def __post_init__(self) -> None:
         p = self.prefix
         for name in ("fx", "fy"):
-            object.__setattr__(self, name, _number(f"{p}.{name}", getattr(self, name), positive=True))
+            object.__setattr__(self, name, positive(f"{p}.{name}", getattr(self, name)))
         for name in ("cx", "cy"):
-            object.__setattr__(self, name, _number(f"{p}.{name}", getattr(self, name)))
+            object.__setattr__(self, name, number(f"{p}.{name}", getattr(self, name)))
         for name in ("width", "height"):
-            object.__setattr__(self, name, _int(f"{p}.{name}", getattr(self, name)))
+            object.__setattr__(self, name, integer(f"{p}.{name}", getattr(self, name), 1))
         d = self.distortion
-        try:
-            arr = np.asarray(d if d is not None else (), dtype=float).reshape(-1)
-        except (TypeError, ValueError) as exc:
-            raise ParameterError(f"{p}.distortion", d, "must be a list of numbers") from exc
-        if arr.size not in (0, 4, 5, 8) or not np.all(np.isfinite(arr)):
-            raise ParameterError(f"{p}.distortion", d, "must be 4, 5 or 8 finite coefficients (k1, k2, p1, p2[, k3[, k4, k5, k6]])")
+        why = "must be 4, 5 or 8 finite coefficients (k1, k2, p1, p2[, k3[, k4, k5, k6]])"
+        arr = number_array(f"{p}.distortion", d if d is not None else (), reason=why).reshape(-1)
+        if arr.size not in (0, 4, 5, 8):
+            raise ParameterError(f"{p}.distortion", d, why)
         if arr.size < 5:
             arr = np.concatenate([arr, np.zeros(5 - arr.size)])
         object.__setattr__(self, "distortion", tuple(float(v) for v in arr))

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from snpd.checks import boolean, choice, integer, nonnegative, number
 from snpd.errors import ParameterError
 
 __all__ = ["Detection", "TagDetector", "as_gray_uint8", "BACKENDS", "PIXEL_CENTRE_OFFSET"]
@@ -107,18 +108,16 @@ class TagDetector:
         max_hamming: int = 1,
         threads: int = 1,
     ) -> None:
-        if backend not in BACKENDS:
-            raise ParameterError("detector.backend", backend, f"must be one of {BACKENDS}")
+        choice("detector.backend", backend, BACKENDS)
         if not isinstance(family, str) or not family:
             raise ParameterError("tag_family", family, "must be a tag family name such as 'tag36h11'")
-        for name, v, lo in (("quad_decimate", quad_decimate, 1.0), ("quad_sigma", quad_sigma, 0.0),
-                            ("decode_sharpening", decode_sharpening, 0.0)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < lo:
-                raise ParameterError(f"detector.{name}", v, f"must be a finite number >= {lo}")
-        if isinstance(max_hamming, bool) or not isinstance(max_hamming, int) or not 0 <= max_hamming <= 3:
-            raise ParameterError("detector.max_hamming", max_hamming, "must be an integer in [0, 3]")
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise ParameterError("detector.threads", threads, "must be an integer >= 1")
+        if number("detector.quad_decimate", quad_decimate, "must be a finite number >= 1.0") < 1.0:
+            raise ParameterError("detector.quad_decimate", quad_decimate, "must be a finite number >= 1.0")
+        nonnegative("detector.quad_sigma", quad_sigma)
+        nonnegative("detector.decode_sharpening", decode_sharpening)
+        boolean("detector.refine_edges", refine_edges)
+        integer("detector.max_hamming", max_hamming, 0, maximum=3)
+        integer("detector.threads", threads, 1)
         self.family, self.backend = family, backend
         self.params = dict(quad_decimate=float(quad_decimate), quad_sigma=float(quad_sigma),
                            refine_edges=bool(refine_edges), decode_sharpening=float(decode_sharpening),

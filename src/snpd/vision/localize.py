@@ -38,8 +38,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from snpd.checks import integer, nonnegative, number, positive, wrap
 from snpd.errors import ParameterError
-from snpd.vision.camera import CameraModel, _number, check_transform, rot_z, wrap_angle
+from snpd.vision.camera import CameraModel, check_transform, rot_z
 from snpd.vision.detect import Detection
 from snpd.vision.tags import tag_corners
 
@@ -69,15 +70,16 @@ class TagMount:
 
     def __post_init__(self) -> None:
         for k in ("x", "y", "yaw"):
-            object.__setattr__(self, k, _number(f"{self.prefix}.{k}", getattr(self, k)))
-        object.__setattr__(self, "height", _number(f"{self.prefix}.height", self.height, nonneg=True))
+            object.__setattr__(self, k, number(f"{self.prefix}.{k}", getattr(self, k)))
+        object.__setattr__(self, "height", nonnegative(f"{self.prefix}.height", self.height))
 
 
 @dataclass(frozen=True)
 class RobotTag:
     """One robot: its name, tag id, tag size (edge of the black square, m) and mount.
 
-    Default ``tag_size`` 0.10 m: the size the issue's accuracy targets are stated for (chosen).
+    Default ``tag_size`` 0.10 m: the size the localization accuracy targets of docs/vision.md are stated
+    for (chosen).
     """
 
     name: str
@@ -87,9 +89,8 @@ class RobotTag:
 
     def __post_init__(self) -> None:
         p = f"robots.{self.name}"
-        if isinstance(self.tag_id, bool) or not isinstance(self.tag_id, (int, np.integer)) or self.tag_id < 0:
-            raise ParameterError(f"{p}.tag_id", self.tag_id, "must be an integer >= 0")
-        object.__setattr__(self, "tag_size", _number(f"{p}.tag_size", self.tag_size, positive=True))
+        integer(f"{p}.tag_id", self.tag_id, 0)
+        object.__setattr__(self, "tag_size", positive(f"{p}.tag_size", self.tag_size))
 
 
 @dataclass(frozen=True)
@@ -104,14 +105,8 @@ class Checks:
 
     def __post_init__(self) -> None:
         for k in ("border_margin", "min_decision_margin", "max_tilt", "scale_tolerance", "max_speed", "jump_margin"):
-            object.__setattr__(self, k, _number(f"checks.{k}", getattr(self, k), nonneg=True))
-        if isinstance(self.max_hamming, bool) or not isinstance(self.max_hamming, int) or not 0 <= self.max_hamming <= 3:
-            raise ParameterError("checks.max_hamming", self.max_hamming, "must be an integer in [0, 3]")
-
-
-def _wrap(a: float) -> float:
-    """:func:`wrap_angle` of one float, without numpy (the same formula, the same result)."""
-    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+            object.__setattr__(self, k, nonnegative(f"checks.{k}", getattr(self, k)))
+        integer("checks.max_hamming", self.max_hamming, 0, maximum=3)
 
 
 def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from_camera: np.ndarray,
@@ -157,7 +152,7 @@ def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from
     for (px, py), (qx, qy) in zip(P, m):
         sq += (px - (c * qx - sn * qy + tx)) ** 2 + (py - (sn * qx + c * qy + ty)) ** 2
     rms = math.sqrt(sq / 4.0)
-    return np.array([tx, ty, _wrap(phi)]), scale, rms
+    return np.array([tx, ty, float(wrap(phi))]), scale, rms
 
 
 def tag_pose_pnp(corners_px: np.ndarray, camera: CameraModel, tag_size: float) -> list[np.ndarray]:
@@ -193,7 +188,7 @@ def robot_to_tag_matrix(mount: TagMount) -> np.ndarray:
 def tag_planar_to_robot(tag_pose: np.ndarray, mount: TagMount) -> np.ndarray:
     """Robot planar pose from the tag's planar pose (heading of the tag's x axis) and the mount."""
     x, y, phi = tag_pose
-    th = _wrap(float(phi) - mount.yaw)
+    th = float(wrap(float(phi) - mount.yaw))
     c, s = math.cos(th), math.sin(th)
     return np.array([x - (c * mount.x - s * mount.y), y - (s * mount.x + c * mount.y), th])
 

@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from snpd.errors import ParameterError
+from snpd.checks import integer
 
 __all__ = ["TAG36H11_COUNT", "tag_image", "tag_corners", "CORNER_ORDER", "IMAGE_CELLS", "SQUARE_CELLS"]
 
@@ -44,11 +44,10 @@ def tag_image(tag_id: int, pixels_per_cell: int = 1) -> np.ndarray:
 
     ``pixels_per_cell`` upsamples by pixel replication (10 x 10 cells).
     """
-    if isinstance(tag_id, bool) or not isinstance(tag_id, (int, np.integer)) or not 0 <= tag_id < TAG36H11_COUNT:
-        raise ParameterError("tag_id", tag_id, f"must be an integer in [0, {TAG36H11_COUNT - 1}] for tag36h11")
-    if not isinstance(pixels_per_cell, (int, np.integer)) or pixels_per_cell < 1:
-        raise ParameterError("pixels_per_cell", pixels_per_cell, "must be an integer >= 1")
-    cells = _tag_cells(int(tag_id))
+    tag_id = integer("tag_id", tag_id, 0, f"must be an integer in [0, {TAG36H11_COUNT - 1}] for tag36h11",
+                     maximum=TAG36H11_COUNT - 1)
+    pixels_per_cell = integer("pixels_per_cell", pixels_per_cell, 1)
+    cells = _tag_cells(tag_id)
     if pixels_per_cell == 1:
         return cells.copy()
     return np.kron(cells, np.ones((pixels_per_cell, pixels_per_cell), dtype=np.uint8))

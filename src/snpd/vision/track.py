@@ -13,7 +13,7 @@ to a full-frame search
   ``lost_search_every``-th frame (default 2), and on the frames between, in a crop around where it
   was last seen that grows with the time since (by up to 48 px). A tag that comes back is found in
   the frame where full-frame detection finds it or the next one: it is never lost for more than
-  ``lost_search_every - 1`` frames (one, the issue's criterion); ``lost_search_every=1`` searches
+  ``lost_search_every - 1`` frames (one by default); ``lost_search_every=1`` searches
   every frame while a tag is missing, at the cost of a full search per frame.
 
 Equal results: the detector decimates the image (``quad_decimate``) and thresholds it in 4x4 tiles
@@ -50,6 +50,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from snpd.checks import integer, nonnegative
 from snpd.errors import ParameterError
 from snpd.vision.detect import Detection, TagDetector, as_gray_uint8
 
@@ -89,17 +90,12 @@ class TagTracker:
                  min_margin_px: float = 16.0, full_every: int = 0, lost_search_every: int = 2) -> None:
         if not isinstance(detector, TagDetector):
             raise ParameterError("tracker.detector", type(detector).__name__, "must be a TagDetector")
-        for name, v in (("margin", margin), ("min_margin_px", min_margin_px)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ParameterError(f"tracker.{name}", v, "must be a finite number >= 0")
-        if isinstance(full_every, bool) or not isinstance(full_every, int) or full_every < 0:
-            raise ParameterError("tracker.full_every", full_every, "must be an integer >= 0 (0: never)")
-        if isinstance(lost_search_every, bool) or not isinstance(lost_search_every, int) or lost_search_every < 1:
-            raise ParameterError("tracker.lost_search_every", lost_search_every, "must be an integer >= 1")
+        self.margin = nonnegative("tracker.margin", margin)
+        self.min_margin_px = nonnegative("tracker.min_margin_px", min_margin_px)
+        self.full_every = integer("tracker.full_every", full_every, 0, "must be an integer >= 0 (0: never)")
+        self.lost_search_every = integer("tracker.lost_search_every", lost_search_every, 1)
         self.detector = detector
         self.tag_ids = None if tag_ids is None else frozenset(int(i) for i in tag_ids)
-        self.margin, self.min_margin_px, self.full_every = float(margin), float(min_margin_px), full_every
-        self.lost_search_every = lost_search_every
         self.align = crop_alignment(detector.params["quad_decimate"])
         self.reset()
 

@@ -50,10 +50,11 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from snpd.checks import wrap_angle
 from snpd.errors import ParameterError
 from snpd.vision import (
     CameraModel, Checks, Localizer, RobotTag, TagDetector, TagMount, calibrate_world_from_camera,
-    look_at, planar_to_matrix, rot_x, tag_image, wrap_angle,
+    look_at, planar_to_matrix, rot_x, tag_image,
 )
 from snpd.vision.localize import FACE_UP, robot_to_tag_matrix
 from snpd.vision.track import TagTracker
