@@ -186,6 +186,9 @@ def test_estimated_leader_velocity():
     (dict(d=0.0), "controller.d"), (dict(d=-0.1), "controller.d"),
     (dict(reference=(float("nan"), 0.0)), "controller.reference"),
     (dict(leader_velocity="odometry"), "controller.leader_velocity"),
+    (dict(d=True), "controller.d"), (dict(d="0.1"), "controller.d"),
+    (dict(reference=(0.0, True)), "controller.reference"), (dict(reference=(0.0, 0.0, 0.0)), "controller.reference"),
+    (dict(velocity_filter_tau=0), "controller.velocity_filter_tau"),
 ])
 def test_controller_params_validated(kwargs, name):
     with pytest.raises(ParameterError) as info:
@@ -198,3 +201,19 @@ def test_limits_validated():
         Limits(v_max=0.0)
     with pytest.raises(ParameterError, match="limits.w_max"):
         Limits(w_max=float("inf"))
+    with pytest.raises(ParameterError, match="limits.v_max=True"):
+        Limits(v_max=True)
+    assert Limits(v_max=1).v_max == 1.0 and isinstance(Limits(v_max=1).v_max, float)
+
+
+@pytest.mark.parametrize("kwargs, name, text", [
+    (dict(R=0.0), "R", "> 0 (variance of the error noise)"), (dict(R=True), "R", "variance"),
+    (dict(eta=-0.1), "eta", "learning rate"), (dict(lam=1.0), "lam", "0 <= lam < 1"),
+    (dict(lam=float("nan")), "lam", "0 <= lam < 1"), (dict(w0=(0.0, -1.0)), "w0", "clamped at zero"),
+    (dict(w0=(0.0, 0.0, 0.0)), "w0", "2 entries"), (dict(P0=((1.0, 0.0), (0.0, "1"))), "P0", "numbers"),
+    (dict(Q=((0.01, 0.5), (0.0, 0.01))), "Q", "symmetric"),
+])
+def test_neuron_params_validated(kwargs, name, text):
+    with pytest.raises(ParameterError) as info:
+        NeuronParams(**kwargs)
+    assert info.value.name == name and text in str(info.value)

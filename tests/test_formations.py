@@ -8,7 +8,7 @@ from snpd.experiments.config import ConfigError, scenario_from_dict
 from snpd.errors import ParameterError
 from snpd.experiments.build import follower_starts, formation_of, run_scenario
 from snpd.experiments.metrics import summarize
-from snpd.control.shapes import Formation, ReferenceSchedule, preset, smoothstep
+from snpd.control.shapes import Formation, ReferenceSchedule, formation_from_spec, preset, smoothstep
 
 WEDGE_EIGHT = {
     "duration": 120.0,
@@ -34,11 +34,34 @@ def test_presets_by_hand():
     ((0, 3), "formation.followers[1].leader"),   # out of range
     ((2, 1), "formation.followers[0].leader"),   # a cycle
     ((1,), "formation.followers[0].leader"),     # follows itself
+    ((True,), "formation.followers[0].leader"),  # a bool is not the lead robot's index 1
 ])
 def test_bad_formations(parents, name):
     with pytest.raises(ParameterError) as info:
         Formation(parents, tuple((-0.5, 0.0) for _ in parents))
     assert info.value.name == name
+
+
+@pytest.mark.parametrize("spec, name", [
+    ({"shape": "wedge", "followers": 2.0}, "formation.followers"),
+    ({"shape": "wedge", "followers": 2, "spacing": True}, "formation.spacing"),
+    ({"shape": "column", "followers": 2, "chain": 1}, "formation.chain"),
+    ({"shape": "star"}, "formation.shape"),
+    ({"followers": [{"reference": [-0.5, "x"]}]}, "formation.followers[0].reference"),
+    ({"followers": [{"reference": [-0.5, 0.0, 0.0]}]}, "formation.followers[0].reference"),
+])
+def test_bad_formation_specs(spec, name):
+    with pytest.raises(ParameterError) as info:
+        formation_from_spec(spec)
+    assert info.value.name == name
+
+
+def test_bad_switches():
+    a = preset("wedge", 2, 0.5)
+    with pytest.raises(ParameterError, match=r"formation_switches\[1\].time"):
+        ReferenceSchedule(a, [(5.0, a, 1.0), (5.0, a, 1.0)])
+    with pytest.raises(ParameterError, match=r"formation_switches\[0\].blend"):
+        ReferenceSchedule(a, [(5.0, a, -1.0)])
 
 
 def test_bad_formation_config_is_named():

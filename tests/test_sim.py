@@ -7,7 +7,8 @@ import pytest
 
 from snpd.checks import wrap_angle
 from snpd.errors import ParameterError
-from snpd.sim.measurement import CameraModelParams, ModelCamera
+from snpd.sim.loop import simulate
+from snpd.sim.measurement import CameraModelParams, ModelCamera, OdometryPoses
 from snpd.sim.paths import Circle, FigureEight, Straight, VelocityProfile, Waypoints, make_path
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
@@ -209,6 +210,9 @@ def test_camera_noise_and_drops_statistics():
     (dict(rate=0.0), "camera.rate"), (dict(latency_frames=-1), "camera.latency_frames"),
     (dict(latency_frames=1.5), "camera.latency_frames"), (dict(noise_xy=-0.001), "camera.noise_xy"),
     (dict(drop_probability=1.0), "camera.drop_probability"),
+    (dict(rate="30"), "camera.rate"), (dict(latency_frames=True), "camera.latency_frames"),
+    (dict(noise_theta=(0.003, True)), "camera.noise_theta"), (dict(drop_probability=False), "camera.drop_probability"),
+    (dict(noise_xy=float("nan")), "camera.noise_xy"),
 ])
 def test_camera_params_validated(kwargs, name):
     with pytest.raises(ParameterError) as info:
@@ -223,3 +227,32 @@ def test_robot_params_validated():
         TurtleBot3Params(substeps=0)
     with pytest.raises(ParameterError, match="initial_pose"):
         TurtleBot3([0.0, np.nan, 0.0])
+    for key, bad in (("v_max", True), ("w_max", "1.82"), ("wheel_time_constant", -0.1), ("command_resolution", float("inf")),
+                     ("substeps", True), ("substeps", 2.0)):
+        with pytest.raises(ParameterError) as info:
+            TurtleBot3Params(**{key: bad})
+        assert info.value.name == f"robot.{key}" and f"robot.{key}={bad!r}" in str(info.value)
+    with pytest.raises(ParameterError, match="robot.wheel_time_constant"):
+        TurtleBot3([0.0, 0.0, 0.0], wheel_time_constant=[0.1, -0.1])
+    with pytest.raises(ParameterError, match="initial_pose"):
+        TurtleBot3([0.0, 0.0])
+    with pytest.raises(ParameterError, match="odometry.latency_frames"):
+        OdometryPoses(latency_frames=-1)
+    with pytest.raises(ParameterError, match="record='everything': must be one of 'full', 'metrics'"):
+        simulate(None, None, None, None, 1.0, 30.0, record="everything")
+
+
+def test_headings_wrap_to_the_design_range():
+    # DESIGN.md: angles in (-pi, pi]; a heading of exactly -pi is reported as pi, by the robot's state,
+    # its odometry and the camera model alike
+    r = TurtleBot3([0.0, 0.0, -math.pi], IDEAL)
+    r.advance(1 / 30)
+    assert r.state.pose[2] == math.pi and r.state.odom[2] == math.pi
+    r.command(0.0, 1.0)
+    for _ in range(200):
+        r.advance(1 / 30)
+        assert -math.pi < r.state.pose[2] <= math.pi
+    cam = ModelCamera(CameraModelParams(latency_frames=0, noise_xy=0.0, noise_theta=0.0, drop_probability=0.0),
+                      np.random.default_rng(0))
+    meas, valid = cam.frame(np.array([[0.0, 0.0, -math.pi], [0.0, 0.0, 3 * math.pi / 2]]))
+    assert valid and meas[0, 2] == math.pi and meas[1, 2] == pytest.approx(-math.pi / 2, abs=1e-15)

@@ -64,7 +64,10 @@ def test_project_config_keys():
 
 @pytest.mark.parametrize("kw,name", [({"fx": 0}, "camera.fx"), ({"fy": -1}, "camera.fy"), ({"cx": float("nan")}, "camera.cx"),
                                      ({"width": 0}, "camera.width"), ({"distortion": [1, 2, 3]}, "camera.distortion"),
-                                     ({"fx": "abc"}, "camera.fx")])
+                                     ({"fx": "abc"}, "camera.fx"), ({"fx": "600"}, "camera.fx"), ({"cx": True}, "camera.cx"),
+                                     ({"width": 640.0}, "camera.width"), ({"height": True}, "camera.height"),
+                                     ({"distortion": [0.0, 0.0, 0.0, float("inf")]}, "camera.distortion"),
+                                     ({"distortion": [0.0, 0.0, 0.0, True]}, "camera.distortion")])
 def test_bad_intrinsics_name_the_key(kw, name):
     with pytest.raises(ParameterError) as e:
         CameraModel.from_config(kw)

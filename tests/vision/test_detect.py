@@ -61,6 +61,10 @@ def test_bad_detector_parameters():
         TagDetector(quad_decimate=0.5)
     with pytest.raises(ParameterError, match="tag_family"):
         TagDetector(family="tag99h99")
+    with pytest.raises(ParameterError, match="detector.refine_edges=1"):
+        TagDetector(refine_edges=1)
+    with pytest.raises(ParameterError, match=r"detector.max_hamming=4: must be an integer in \[0, 3\]"):
+        TagDetector(max_hamming=4)
 
 
 def test_pupil_backend_keeps_decode_sharpening():

@@ -17,7 +17,7 @@ from snpd.errors import ParameterError
 from snpd.sim.render import OverheadRenderer, RenderOptions
 from snpd.vision import (
     Checks, Detection, Localizer, RobotTag, TagMount, calibrate_world_from_camera, floor_plane_tag_pose,
-    planar_to_matrix, tag_corners,
+    planar_to_matrix, tag_corners, tag_planar_to_robot,
 )
 from snpd.vision.localize import robot_to_tag_matrix
 
@@ -140,6 +140,37 @@ def test_localizer_config_errors(renderer3):
         Localizer(renderer3.camera, renderer3.world_from_camera, [RobotTag("a", 1), RobotTag("b", 1)])
     with pytest.raises(ParameterError, match="tag_size"):
         RobotTag("a", 1, tag_size=0.0)
+
+
+@pytest.mark.parametrize("make, name", [
+    (lambda: RobotTag("a", True), "robots.a.tag_id"), (lambda: RobotTag("a", -1), "robots.a.tag_id"),
+    (lambda: RobotTag("a", 1, tag_size=float("inf")), "robots.a.tag_size"),
+    (lambda: TagMount(height=-0.1), "mount.height"), (lambda: TagMount(yaw="0"), "mount.yaw"),
+    (lambda: TagMount(x=float("nan"), prefix="robots.a.mount"), "robots.a.mount.x"),
+    (lambda: Checks(max_hamming=4), "checks.max_hamming"), (lambda: Checks(max_hamming=1.0), "checks.max_hamming"),
+    (lambda: Checks(max_tilt=-0.1), "checks.max_tilt"), (lambda: Checks(max_speed=True), "checks.max_speed"),
+])
+def test_bad_tag_settings_name_the_key(make, name):
+    with pytest.raises(ParameterError) as info:
+        make()
+    assert info.value.name == name and str(info.value).startswith(f"{name}=")
+
+
+def test_bad_reference_tag():
+    from snpd.vision import reference_tag_matrix
+
+    for bad in ([0.0, 0.0], [0.0, 0.0, float("nan")], [0.0, 0.0, True]):
+        with pytest.raises(ParameterError, match="reference_tag.pose"):
+            reference_tag_matrix(bad)
+    with pytest.raises(ParameterError, match="reference_tag.size"):
+        calibrate_world_from_camera([], None, 0, 0.0, [0.0, 0.0, 0.0])
+
+
+def test_yaw_is_wrapped_to_the_design_range():
+    # a tag heading exactly -pi (atan2(-0.0, -1)) reports pi, as every angle of the project
+    assert tag_planar_to_robot(np.array([0.0, 0.0, -math.pi]), TagMount())[2] == math.pi
+    th = tag_planar_to_robot(np.array([0.0, 0.0, 3.0]), TagMount(yaw=-0.5))[2]
+    assert -math.pi < th <= math.pi and th == pytest.approx(3.5 - 2 * math.pi, abs=1e-15)
 
 
 def test_calibration_from_reference_tag(detector):
