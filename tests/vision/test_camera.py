@@ -53,6 +53,9 @@ def test_camera_calibration_yaml(tmp_path):
     # the CameraInfo message layout, and the round trip through camera_info()
     again = CameraModel.from_camera_info(cam.camera_info())
     assert again == cam
+    for k in ([600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0], [600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0, float("nan")]):
+        with pytest.raises(ParameterError, match=r"camera_info\.k"):
+            CameraModel.from_camera_info({"width": 640, "height": 480, "k": k})
 
 
 def test_project_config_keys():
@@ -85,6 +88,12 @@ def test_non_rotation_world_from_camera_rejected():
         check_transform("camera.world_from_camera", M)
     with pytest.raises(ParameterError, match="4x4"):
         check_transform("camera.world_from_camera", np.zeros((3, 4)))
+    for bad in ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, "2"], [0, 0, 0, 1]], np.diag([1.0, 1.0, 1.0, np.nan])):
+        with pytest.raises(ParameterError, match="camera.world_from_camera"):
+            check_transform("camera.world_from_camera", bad)
+    given = np.eye(4)
+    check_transform("camera.world_from_camera", given)[0, 0] = 5.0
+    assert given[0, 0] == 1.0  # the caller's matrix is never modified
 
 
 def test_look_at_is_a_rigid_transform_looking_down():

@@ -73,14 +73,9 @@ def invert_transform(T: Any) -> np.ndarray:
 
 def check_transform(name: str, value: Any, tol: float = 1e-6) -> np.ndarray:
     """Validate a 4x4 rigid transform (rotation block orthonormal with det +1, last row 0 0 0 1)."""
-    try:
-        T = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a 4x4 matrix of numbers") from exc
+    T = number_array(name, value).copy()  # re-orthonormalized below, never the caller's array
     if T.shape != (4, 4):
         raise ParameterError(name, value, f"must be a 4x4 matrix, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ParameterError(name, value, "must be finite")
     if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0), atol=tol):
         raise ParameterError(name, value, "last row must be [0, 0, 0, 1]")
     R = T[:3, :3]
@@ -281,9 +276,10 @@ class CameraModel:
             kname = f"{prefix}.k"
         else:
             raise ParameterError(prefix, sorted(data), "needs camera_matrix (camera_calibration YAML) or k (CameraInfo)")
-        try:
-            Km = np.asarray(K, dtype=float).reshape(3, 3)
-        except (TypeError, ValueError) as exc:
-            raise ParameterError(kname, K, "must be 9 numbers (3x3 row-major)") from exc
+        why = "must be 9 finite numbers (3x3 row-major)"
+        Km = number_array(kname, K, reason=why)
+        if Km.size != 9:
+            raise ParameterError(kname, K, why)
+        Km = Km.reshape(3, 3)
         return cls(fx=Km[0, 0], fy=Km[1, 1], cx=Km[0, 2], cy=Km[1, 2], width=w, height=h,
                    distortion=tuple(D or ()), prefix=prefix)
