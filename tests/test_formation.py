@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from snpd.checks import wrap_angle
 from snpd.errors import NonFiniteInputError, ParameterError
 from snpd.control.formation import (
     ControllerParams,
@@ -20,7 +21,6 @@ from snpd.control.formation import (
     relative_pose,
     saturate,
     world_pose,
-    wrap_angle,
 )
 
 coord = st.floats(-5.0, 5.0, allow_nan=False)
@@ -42,11 +42,6 @@ def test_eq2_by_hand():
     assert xh == pytest.approx(-1.0, abs=1e-15) and yh == pytest.approx(0.1)
     xh, yh = offset_point(np.array([-0.7, 0.0, 0.0]), 0.1)
     assert (xh, yh) == pytest.approx((-0.6, 0.0))  # the paper's reference x* = -0.6
-
-
-def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle([math.pi, -math.pi, 3 * math.pi, 0.5, -0.5 - 2 * math.pi]),
-                               [math.pi, math.pi, math.pi, 0.5, -0.5])
 
 
 @settings(max_examples=200, deadline=None)
@@ -191,6 +186,9 @@ def test_estimated_leader_velocity():
     (dict(d=0.0), "controller.d"), (dict(d=-0.1), "controller.d"),
     (dict(reference=(float("nan"), 0.0)), "controller.reference"),
     (dict(leader_velocity="odometry"), "controller.leader_velocity"),
+    (dict(d=True), "controller.d"), (dict(d="0.1"), "controller.d"),
+    (dict(reference=(0.0, True)), "controller.reference"), (dict(reference=(0.0, 0.0, 0.0)), "controller.reference"),
+    (dict(velocity_filter_tau=0), "controller.velocity_filter_tau"),
 ])
 def test_controller_params_validated(kwargs, name):
     with pytest.raises(ParameterError) as info:
@@ -203,3 +201,19 @@ def test_limits_validated():
         Limits(v_max=0.0)
     with pytest.raises(ParameterError, match="limits.w_max"):
         Limits(w_max=float("inf"))
+    with pytest.raises(ParameterError, match="limits.v_max=True"):
+        Limits(v_max=True)
+    assert Limits(v_max=1).v_max == 1.0 and isinstance(Limits(v_max=1).v_max, float)
+
+
+@pytest.mark.parametrize("kwargs, name, text", [
+    (dict(R=0.0), "R", "> 0 (variance of the error noise)"), (dict(R=True), "R", "variance"),
+    (dict(eta=-0.1), "eta", "learning rate"), (dict(lam=1.0), "lam", "0 <= lam < 1"),
+    (dict(lam=float("nan")), "lam", "0 <= lam < 1"), (dict(w0=(0.0, -1.0)), "w0", "clamped at zero"),
+    (dict(w0=(0.0, 0.0, 0.0)), "w0", "2 entries"), (dict(P0=((1.0, 0.0), (0.0, "1"))), "P0", "numbers"),
+    (dict(Q=((0.01, 0.5), (0.0, 0.01))), "Q", "symmetric"),
+])
+def test_neuron_params_validated(kwargs, name, text):
+    with pytest.raises(ParameterError) as info:
+        NeuronParams(**kwargs)
+    assert info.value.name == name and text in str(info.value)

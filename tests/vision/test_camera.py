@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from snpd.errors import ParameterError
-from snpd.vision import CameraModel, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix, wrap_angle
+from snpd.checks import wrap_angle
+from snpd.vision import CameraModel, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix
 
 
 def test_defaults_are_the_papers_intrinsics():
@@ -52,6 +53,9 @@ def test_camera_calibration_yaml(tmp_path):
     # the CameraInfo message layout, and the round trip through camera_info()
     again = CameraModel.from_camera_info(cam.camera_info())
     assert again == cam
+    for k in ([600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0], [600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0, float("nan")]):
+        with pytest.raises(ParameterError, match=r"camera_info\.k"):
+            CameraModel.from_camera_info({"width": 640, "height": 480, "k": k})
 
 
 def test_project_config_keys():
@@ -63,7 +67,10 @@ def test_project_config_keys():
 
 @pytest.mark.parametrize("kw,name", [({"fx": 0}, "camera.fx"), ({"fy": -1}, "camera.fy"), ({"cx": float("nan")}, "camera.cx"),
                                      ({"width": 0}, "camera.width"), ({"distortion": [1, 2, 3]}, "camera.distortion"),
-                                     ({"fx": "abc"}, "camera.fx")])
+                                     ({"fx": "abc"}, "camera.fx"), ({"fx": "600"}, "camera.fx"), ({"cx": True}, "camera.cx"),
+                                     ({"width": 640.0}, "camera.width"), ({"height": True}, "camera.height"),
+                                     ({"distortion": [0.0, 0.0, 0.0, float("inf")]}, "camera.distortion"),
+                                     ({"distortion": [0.0, 0.0, 0.0, True]}, "camera.distortion")])
 def test_bad_intrinsics_name_the_key(kw, name):
     with pytest.raises(ParameterError) as e:
         CameraModel.from_config(kw)
@@ -81,6 +88,12 @@ def test_non_rotation_world_from_camera_rejected():
         check_transform("camera.world_from_camera", M)
     with pytest.raises(ParameterError, match="4x4"):
         check_transform("camera.world_from_camera", np.zeros((3, 4)))
+    for bad in ([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, "2"], [0, 0, 0, 1]], np.diag([1.0, 1.0, 1.0, np.nan])):
+        with pytest.raises(ParameterError, match="camera.world_from_camera"):
+            check_transform("camera.world_from_camera", bad)
+    given = np.eye(4)
+    check_transform("camera.world_from_camera", given)[0, 0] = 5.0
+    assert given[0, 0] == 1.0  # the caller's matrix is never modified
 
 
 def test_look_at_is_a_rigid_transform_looking_down():
