@@ -21,6 +21,7 @@ def test_defaults_are_the_papers_intrinsics():
     assert (cam.width, cam.height) == (640, 480)
 
 
+@pytest.mark.usefixtures("needs_opencv")
 def test_undistort_inverts_distort():
     cam = CameraModel(distortion=(-0.05, 0.01, 0.001, -0.0005, 0.0))
     rng = np.random.default_rng(0)
@@ -29,6 +30,7 @@ def test_undistort_inverts_distort():
     np.testing.assert_allclose(cam.undistort_pixels(uv), xn, atol=1e-9)
 
 
+@pytest.mark.usefixtures("needs_opencv")
 def test_project_matches_opencv():
     import cv2
 
@@ -104,6 +106,7 @@ def test_planar_round_trip_and_wrap(x, y, th):
 
 @pytest.mark.parametrize("dist", [(-0.05, 0.01, 0.0, 0.0, 0.0), (-0.05, 0.01, 0.001, -0.0005, 0.002),
                                   (-0.2, 0.05, 0.001, 0.0, 0.01, 0.1, 0.01, 0.0)])
+@pytest.mark.usefixtures("needs_opencv")
 def test_undistort_agrees_with_the_numpy_fixed_point(dist):
     # cv2.undistortPoints (fast path) and the same fixed-point inversion written in numpy
     cam = CameraModel(distortion=dist)

@@ -6,14 +6,20 @@ import argparse
 import json
 import math
 
-import cv2
 import numpy as np
 import pytest
 import yaml
 
-from snpd.cli import vision as cli_vision
-from snpd.sim.render import OverheadRenderer, RenderOptions
-from snpd.vision import RobotTag, TagMount, wrap_angle
+from vision_helpers import needs
+
+needs("cv2", "apriltag")
+
+import cv2  # noqa: E402
+
+from snpd.cli import vision as cli_vision  # noqa: E402
+from snpd.sim.render.options import RenderOptions  # noqa: E402
+from snpd.sim.render.scene import OverheadRenderer  # noqa: E402
+from snpd.vision import RobotTag, TagMount, wrap_angle  # noqa: E402
 
 
 def run(argv, capsys):

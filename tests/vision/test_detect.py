@@ -12,7 +12,7 @@ import pytest
 from snpd.errors import ParameterError
 from snpd.vision import as_gray_uint8
 
-from conftest import random_scene, tag_pixels
+from vision_helpers import random_scene, tag_pixels
 
 
 def test_conversions():
@@ -52,6 +52,7 @@ def test_corners_follow_opencv_pixel_centres(renderer3, detector):
     assert np.all(np.abs(bias) < 0.05), bias
 
 
+@pytest.mark.usefixtures("needs_apriltag")
 def test_bad_detector_parameters():
     from snpd.vision import TagDetector
 

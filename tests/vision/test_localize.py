@@ -1,6 +1,6 @@
 """Tag pose -> robot world pose (eqs 13-14) with the floor-plane constraint; accuracy and rejection.
 
-Accuracy targets from issue 3 ("What must hold"): camera about 2 m up, slightly tilted, 0.10 m
+The vision pipeline's accuracy targets (docs/vision.md): camera about 2 m up, slightly tilted, 0.10 m
 tags anywhere in view -> every tag detected, position error <= 1 mm median / 5 mm worst, yaw error
 <= 0.2 deg median / 0.5 deg worst; calibration from the reference tag within 5 mm and 0.3 deg.
 """
@@ -12,15 +12,18 @@ import math
 import numpy as np
 import pytest
 
-from snpd.errors import ParameterError
-from snpd.sim.render import OverheadRenderer, RenderOptions
-from snpd.vision import (
+from vision_helpers import needs, random_scene, tag_pixels
+
+needs("cv2", "apriltag")
+
+from snpd.errors import ParameterError  # noqa: E402
+from snpd.sim.render.options import RenderOptions  # noqa: E402
+from snpd.sim.render.scene import OverheadRenderer  # noqa: E402
+from snpd.vision import (  # noqa: E402
     Checks, Detection, Localizer, RobotTag, TagMount, calibrate_world_from_camera, floor_plane_tag_pose,
     planar_to_matrix, tag_corners, wrap_angle,
 )
-from snpd.vision.localize import robot_to_tag_matrix
-
-from conftest import random_scene, tag_pixels
+from snpd.vision.localize import robot_to_tag_matrix  # noqa: E402
 
 
 def test_floor_plane_fit_is_exact_on_ideal_corners(renderer3):

@@ -1,16 +1,23 @@
-"""The camera-in-the-loop twin: ModelCamera's interface, latency, drops, motion blur, speed, the loop."""
+"""The camera-in-the-loop twin: ModelCamera's interface, latency, drops, motion blur, the work per
+frame, the options, the loop."""
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
-from snpd.errors import ParameterError
-from snpd.sim.render import make_rendered_camera, render_frame
-from snpd.vision import wrap_angle
+from vision_helpers import needs
+
+needs("cv2", "apriltag")
+
+from snpd.checks import wrap_angle  # noqa: E402
+from snpd.errors import ParameterError  # noqa: E402
+from snpd.sim.render.camera import RenderedCameraOptions, make_rendered_camera, rendered_camera  # noqa: E402
+from snpd.sim.render.options import RenderOptions  # noqa: E402
+from snpd.sim.render.scene import render_frame  # noqa: E402
+from snpd.vision import TagDetector  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -77,12 +84,25 @@ def test_render_frame_and_camera_info():
     assert info["k"][0] == 623.71 and info["width"] == 640 and len(info["d"]) == 5
 
 
+@pytest.mark.parametrize("kw, name", [
+    (dict(rate=0.0), "camera.rate"), (dict(rate=float("inf")), "camera.rate"),
+    (dict(latency_frames=-1), "camera.latency_frames"), (dict(latency_frames=1.0), "camera.latency_frames"),
+    (dict(drop_probability=1.0), "camera.drop_probability"),
+    (dict(world_from_camera="guess"), "render.world_from_camera"),
+    (dict(world_from_camera=np.eye(3)), "render.world_from_camera"),
+    (dict(world_from_camera="calibrate", render=RenderOptions(reference_tag=None)), "render.world_from_camera"),
+    (dict(calibration_frames=0), "render.calibration_frames"), (dict(detector=[1.5]), "render.detector"),
+    (dict(tracking="yes"), "render.tracking"), (dict(pipeline=1), "render.pipeline"), (dict(render={}), "render"),
+])
+def test_bad_options_name_the_key(kw, name):
+    with pytest.raises(ParameterError, match=name.replace(".", r"\.")):
+        RenderedCameraOptions(**kw)
+    with pytest.raises(ParameterError, match=name.replace(".", r"\.")):  # the factory checks before it renders
+        make_rendered_camera(1, np.random.default_rng(0), **kw)
+
+
 def test_bad_arguments():
     rng = np.random.default_rng(0)
-    with pytest.raises(ParameterError, match="camera.rate"):
-        make_rendered_camera(1, rng, rate=0.0)
-    with pytest.raises(ParameterError, match="drop_probability"):
-        make_rendered_camera(1, rng, drop_probability=1.0)
     with pytest.raises(TypeError):
         make_rendered_camera(1, rng, colour=True)
     cam = make_rendered_camera(2, rng, world_from_camera="true")
@@ -90,16 +110,38 @@ def test_bad_arguments():
         cam.frame(np.zeros((3, 3)))
 
 
-def test_fast_enough(cam2):
+def test_factory_keywords_are_the_options():
+    # make_rendered_camera(center=, camera_height=, ...) is rendered_camera with the options spelled out
+    kw = dict(world_from_camera="true", detector={"quad_decimate": 1.5}, tracking=False)
+    a = make_rendered_camera(2, np.random.default_rng(6), rate=15.0, latency_frames=1, center=(0.0, 0.75), camera_height=3.0, **kw)
+    b = rendered_camera(2, np.random.default_rng(6), RenderedCameraOptions(
+        render=RenderOptions().over((0.0, 0.75), 3.0), rate=15.0, latency_frames=1, **kw))
+    assert a.rate == b.rate == 15.0 and a.latency_frames == b.latency_frames == 1
+    assert isinstance(a.detector, TagDetector) and a.detector.params["quad_decimate"] == 1.5
+    np.testing.assert_array_equal(a.renderer.world_from_camera, b.renderer.world_from_camera)
+    for k in range(3):
+        p = np.array([[0.3, 0.9, 0.1 * k], [-0.3, 0.6, 0.0]])
+        ma, va = a.frame(p)
+        mb, vb = b.frame(p)
+        np.testing.assert_array_equal(ma, mb)
+        assert va == vb
+    np.testing.assert_array_equal(a.last_image, b.last_image)
+    assert a.last_result.all_found
+
+
+def test_default_camera_does_little_work_per_frame(cam2):
+    # what makes the twin fast, deterministically (the time per frame is benchmarks/twin.py's): after
+    # the first frame the tags are found in regions of interest, never by a full-frame search, and
+    # only the robots' regions of the frame are rendered again
     cam2.reset()
-    rng = np.random.default_rng(1)
     base = np.array([[0.0, 0.0, 0.0], [-0.6, 0.0, 0.0]])
-    cam2.frame(base)
-    t0 = time.perf_counter()
     for k in range(30):
-        cam2.frame(base + [[0.005 * k, 0.0, 0.01 * k]] * 2)
-    per_frame = (time.perf_counter() - t0) / 30
-    assert per_frame < 0.045, per_frame  # measured about 15-20 ms on the 2-core dev machine
+        _, valid = cam2.frame(base + [[0.005 * k, 0.0, 0.01 * k]] * 2)
+        redrawn = sum((u1 - u0) * (v1 - v0) for u0, v0, u1, v1 in cam2.renderer._pasted)
+        assert 0 < redrawn < 0.15 * 640 * 480, redrawn  # two robots of about 120 x 120 px from 2 m
+    assert valid
+    assert cam2.detector.stats["frames"] == 30 and cam2.detector.stats["full_searches"] == 1
+    assert cam2.detector.stats["roi_found"] == 2 * 29
 
 
 def test_closed_loop_runs_with_rendered_camera():

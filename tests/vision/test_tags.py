@@ -21,6 +21,7 @@ OFFICIAL_DIGESTS = [
 ]
 
 
+@pytest.mark.usefixtures("needs_opencv")
 @pytest.mark.parametrize("tag_id", range(21))
 def test_images_are_the_official_ones(tag_id):
     img = tag_image(tag_id)
@@ -33,6 +34,7 @@ def _printed(img10: np.ndarray) -> np.ndarray:
     return np.pad(np.kron(img10, np.ones((20, 20), np.uint8)), 40, constant_values=255)
 
 
+@pytest.mark.usefixtures("needs_opencv", "needs_apriltag")
 def test_library_decodes_the_printed_orientation():
     # The AprilTag library defines orientation: for the official image printed upright, the tag
     # x axis (left-bottom -> right-bottom corner) points right and y (left-top -> left-bottom) down.
@@ -46,6 +48,7 @@ def test_library_decodes_the_printed_orientation():
         assert y_axis[1] > 150 and abs(y_axis[0]) < 1
 
 
+@pytest.mark.usefixtures("needs_opencv", "needs_apriltag")
 def test_opencv_aruco_image_is_rotated():
     # the trap: cv2.aruco's tag36h11 drawing decodes with its x axis pointing left (yaw off by pi)
     import cv2

@@ -1,5 +1,5 @@
 """Tracking detection (snpd.vision.track): the same detections as a full-frame search on recorded
-rendered sequences, no tag lost for more than one frame (issue 5, "What must hold"), and the
+rendered sequences, no tag lost for more than one frame (the tracker's requirement), and the
 full-frame fallbacks (start, a missing tag, an ROI miss in the same frame)."""
 
 from __future__ import annotations
@@ -7,10 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from snpd.errors import ParameterError
-from snpd.sim.render import OverheadRenderer, make_rendered_camera
-from snpd.vision import Localizer, TagDetector
-from snpd.vision.track import TagTracker, crop_alignment
+from vision_helpers import needs
+
+needs("cv2", "apriltag")
+
+from snpd.errors import ParameterError  # noqa: E402
+from snpd.sim.render.camera import make_rendered_camera  # noqa: E402
+from snpd.sim.render.scene import OverheadRenderer  # noqa: E402
+from snpd.vision import Localizer, TagDetector  # noqa: E402
+from snpd.vision.track import TagTracker, crop_alignment  # noqa: E402
 
 
 def moving_sequence(n: int, frames: int, seed: int, spread: float = 0.45) -> tuple[OverheadRenderer, list, list]:

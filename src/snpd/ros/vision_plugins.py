@@ -42,7 +42,8 @@ import numpy as np
 from snpd.experiments.config import ConfigError
 from snpd.errors import ParameterError
 from snpd.ros.images import Intrinsics, intrinsics_from_fields
-from snpd.sim.render import OverheadRenderer, RenderOptions
+from snpd.sim.render.options import RenderOptions
+from snpd.sim.render.scene import OverheadRenderer
 from snpd.vision import (
     CameraModel, Localizer, RobotTag, TagDetector, calibrate_world_from_camera,
 )
