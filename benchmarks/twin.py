@@ -1,4 +1,4 @@
-"""Rendered-camera digital twin benchmark (issue 5, item 4): simulated seconds per wall second.
+"""Rendered-camera digital twin benchmark: simulated seconds per wall second.
 
     PYTHONPATH=src python benchmarks/twin.py [--duration 50] [--repeats 3] [--out docs/benchmarks_twin.md]
 
@@ -11,11 +11,12 @@ camera (pre-rendering the static scene, calibrating ``wT_c`` from 30 frames) is 
 
 Side by side in one run, on the same scenario and seed:
 
-* ``before``: the whole-frame renderer (``render(..., reference=True)``), fresh noise every frame
-  (``noise_bank=0``) and a full-frame AprilTag search: the work the twin did per frame before.
+* ``before``: the whole-frame renderer (``tests/vision/reference_renderer.py``, the region
+  renderer's test oracle), fresh noise every frame (``noise_bank=0``) and a full-frame AprilTag
+  search: the work the twin did per frame before the region renderer, the noise bank and tracking.
 * ``region renderer``: only the robots' regions redrawn on the pre-rendered scene, full-frame search.
 * ``region + tracking, fresh noise``: as the default but drawing new normals for every frame.
-* ``default``: region renderer, noise from the pre-drawn bank, tracking (what ``make_rendered_camera``
+* ``default``: region renderer, noise from the pre-drawn bank, tracking (what ``rendered_camera``
   builds), timed ``--repeats`` times (median and best reported).
 
 Then one profiled run of the default (time per frame in rendering, sensor model, detection,
@@ -25,7 +26,6 @@ localization, and the rest of the loop) shows where the time goes.
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import sys
 import time
@@ -36,8 +36,17 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(ROOT / "tests" / "vision"))  # the whole-frame renderer lives with its tests
 
 from perception import machine_info, machine_table  # noqa: E402
+
+
+def fresh_noise(r) -> None:
+    """Make renderer ``r`` draw new normals for every frame (``noise_bank=0``)."""
+    from snpd.sim.render.sensor import Sensor
+
+    s = r.sensor
+    r.sensor = Sensor(s.shape, read_noise=s.read_noise, shot_noise=s.shot_noise, exposure_jitter=s.exposure_jitter, noise_bank=0)
 
 
 def build(duration: float, seed: int, config: str):
@@ -55,13 +64,16 @@ def build(duration: float, seed: int, config: str):
     setup = time.perf_counter() - t0
     r = cam.renderer
     if config == "before":
-        r.render = functools.partial(r.render, reference=True)
-        r._bank = None
+        from reference_renderer import render_reference
+
+        # the camera renders every frame through render_clean: the whole frame, every time
+        r.render_clean = lambda poses, velocities=None, copy=True: render_reference(r, poses, velocities)
+        fresh_noise(r)
         cam.detector = cam.detector.detector
     elif config == "regions":
         cam.detector = cam.detector.detector
     elif config == "fresh":
-        r._bank = None
+        fresh_noise(r)
     elif config == "pipelined":
         cam.pipeline = True
     elif config != "default":
@@ -103,7 +115,7 @@ def profile(duration: float, seed: int) -> dict:
         return g
 
     r._render_regions = timed("render: robots' regions", r._render_regions)
-    r.apply_sensor = timed("render: sensor (exposure, noise, 8 bit)", r.apply_sensor)
+    r.sensor.apply = timed("render: sensor (exposure, noise, 8 bit)", r.sensor.apply)
     det.detect = timed("detection (tracking)", det.detect)
     loc.locate = timed("localization", loc.locate)
     t0 = time.perf_counter()
@@ -130,7 +142,7 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
     med, best = float(np.median(speeds)), float(np.max(speeds))
     budget = 1000.0 / 30.0 / 10.0
     lines = [
-        "## Rendered-camera digital twin: simulated seconds per wall second (issue 5, item 4)",
+        "## Rendered-camera digital twin: simulated seconds per wall second",
         "",
         f"`PYTHONPATH=src python benchmarks/twin.py --duration {args.duration:g} --repeats {args.repeats}` — the paper's experiment "
         f"({args.duration:g} s, leader on the default circle, one follower) with `--camera render` options (`RENDER_DEFAULTS`: camera "
@@ -163,7 +175,7 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         f"calibration from 30 frames) takes {d[0]['setup']:.2f} s once. The tracker ran {d[0]['tracker'].get('full_searches', 0)} "
         f"full-frame searches in {d[0]['tracker'].get('frames', 0)} frames (the follower is out of view for about 4 s: "
         "while it is missing the full frame is searched every second frame). `before` uses today's localizer "
-        "(0.1 ms per tag; it was 0.5), so it is faster than the 1.7× the issue measured with the original code.",
+        "(0.1 ms per tag; it was 0.5), so it is faster than the 1.7× measured with the original code.",
         "",
         f"### Where the time goes (default, one profiled run of {prof['duration']:g} s: {prof['total_ms']:.2f} ms per frame)",
         "",
