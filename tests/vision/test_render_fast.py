@@ -103,6 +103,8 @@ def test_over_moves_the_camera_and_the_reference_tag():
     assert RenderOptions(center=(1.0, 1.0)).over((1.5, 1.0)).reference_tag[2] == pytest.approx((-0.2, -0.45, 0.0), abs=1e-15)
     assert RenderOptions(reference_tag=None).over((1.0, 0.0)).reference_tag is None
     np.testing.assert_allclose(OverheadRenderer(1, o).world_from_camera[:3, 3], (0.0, 0.75, 3.0))
+    with pytest.raises(ParameterError, match="render.world_from_camera"):
+        RenderOptions(world_from_camera=np.eye(4)).over(camera_height=3.0)
 
 
 @pytest.mark.parametrize("kw, name", [

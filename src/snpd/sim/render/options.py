@@ -119,7 +119,10 @@ class RenderOptions:
     def over(self, center: Sequence[float] | None = None, camera_height: float | None = None) -> RenderOptions:
         """These options with the camera hung over the floor point ``center`` (the reference tag moved
         with it, so that it keeps its place in the view) and/or at ``camera_height``; None keeps
-        either as it is."""
+        either as it is. Not for a camera placed by ``world_from_camera``."""
+        if self.world_from_camera is not None and (center is not None or camera_height is not None):
+            raise ParameterError("render.world_from_camera", "a 4x4 matrix",
+                                 "places the camera itself: center and camera_height cannot move it")
         opts = self
         if center is not None:
             c = pair("render.center", center)
