@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "vision")
 
 
 def measure(backend: str, frames: int, seed: int) -> dict:
-    from conftest import random_scene  # the in-view scene sampler shared with the tests
+    from vision_helpers import random_scene  # the in-view scene sampler shared with the tests
 
     from snpd.checks import wrap_angle
     from snpd.sim.render import OverheadRenderer

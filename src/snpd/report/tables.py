@@ -57,11 +57,15 @@ def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
 
 
 def read_results(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
-    """``(swept parameter columns, rows)`` of a results.csv; empty cells become None."""
+    """``(swept parameter columns, rows)`` of a results.csv, rows in run order; empty cells become None.
+
+    results.csv grows in the order batches finish, which differs between runs with several workers:
+    sorted by run id, the aggregates' sums (and so their last bits) do not depend on it."""
     with Path(path).open(newline="") as fh:
         reader = csv.DictReader(fh)
         cols = list(reader.fieldnames or [])
         rows = [{k: (None if v == "" else float(v)) for k, v in row.items()} for row in reader]
+    rows.sort(key=lambda r: r["run_id"])
     params = cols[cols.index("seed") + 1: cols.index(FIRST_METRIC)]
     return params, rows
 
