@@ -72,3 +72,22 @@ def test_batch_group_must_share_structure():
     b = scenario_from_dict({"duration": 6.0})
     with pytest.raises(ValueError, match="scenarios"):
         simulate_group([a, b])
+
+
+def test_a_fallback_from_the_compiled_engine_is_logged_once(caplog):
+    pytest.importorskip("numba")
+    from dataclasses import replace
+
+    from snpd.experiments import batch
+    from snpd.experiments.scenario import Scenario
+
+    s = Scenario(duration=1.0)
+    est = replace(s, controller=replace(s.controller, leader_velocity="estimated"))
+    batch._say_once.cache_clear()
+    with caplog.at_level("WARNING", logger="snpd.experiments.batch"):
+        a = batch.simulate_group([est, replace(est, seed=1)], engine="compiled")
+        batch.simulate_group([est], engine="compiled")
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and "controller.leader_velocity='estimated'" in msgs[0] and "numpy engine" in msgs[0]
+    b = batch.simulate_group([est, replace(est, seed=1)], engine="numpy")
+    np.testing.assert_array_equal(a["error_norm"], b["error_norm"])

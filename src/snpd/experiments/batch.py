@@ -19,6 +19,7 @@ or the kernels are already compiled, and numpy otherwise.
 from __future__ import annotations
 
 import functools
+import logging
 from dataclasses import fields
 from typing import Any, Sequence
 
@@ -28,6 +29,8 @@ from snpd.errors import ParameterError
 from snpd.experiments.build import build_run, formation_of, run_scenario
 from snpd.experiments.metrics import follower_metrics_many, run_summary, string_stability, summarize
 from snpd.experiments.scenario import Scenario
+
+log = logging.getLogger(__name__)
 
 __all__ = ["run_batch", "simulate_group", "group_key", "group_keys", "resolve_engine", "compiled_available", "control_steps", "ENGINES"]
 
@@ -122,9 +125,27 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engin
 def _simulate(scenarios: Sequence[Scenario], record: str, engine: str) -> dict[str, np.ndarray]:
     """One group on a resolved engine ("compiled" or "numpy"); each run's SNPD has its own parameters."""
     run = build_run(scenarios)
-    if engine == "compiled" and (record != "metrics" or scenarios[0].controller.leader_velocity != "commanded"):
-        engine = "numpy"  # what the compiled engine does not do
+    if engine == "compiled":
+        unsupported = _not_compiled(record, scenarios[0])
+        if unsupported:
+            _say_once(f"the compiled engine does not support {unsupported}: these runs go to the numpy engine "
+                      "(the same results, several times slower)")
+            engine = "numpy"
     return run.simulate(record, engine)
+
+
+def _not_compiled(record: str, s: Scenario) -> str | None:
+    """What of a group the compiled engine cannot simulate (None: it can)."""
+    if record != "metrics":
+        return f"record={record!r} (full time series)"
+    if s.controller.leader_velocity != "commanded":
+        return f"controller.leader_velocity={s.controller.leader_velocity!r}"
+    return None
+
+
+@functools.cache
+def _say_once(message: str) -> None:
+    log.warning(message)
 
 
 def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
