@@ -221,7 +221,7 @@ def main() -> None:
             f"| {r['compiled'][0] / single:,.0f}× |")
     lines += [
         "",
-        f"The issue's target, 10 million control steps per second at B = 10,000, is {verdict}; end to end from "
+        f"The target, 10 million control steps per second at B = 10,000, is {verdict}; end to end from "
         f"10,000 Scenario objects (grouping, per-run arrays and keys, the leader's path) it is "
         f"{big['compiled'][0] / 1e6:.1f} M. The target of 50× the looped single run is met by both engines at B = 10,000.",
         "",

@@ -1,4 +1,4 @@
-"""Perception benchmark (issue 5, item 3): ms per 640x480 frame for detection + pose of 2 and 5 tags,
+"""Perception benchmark: ms per 640x480 frame for detection + pose of 2 and 5 tags,
 full-frame search against tracking (regions of interest predicted from the previous frame), on the
 same recorded frames, with the accuracy of both and the tracker's lost-tag behaviour.
 
@@ -158,7 +158,7 @@ def bench_case(n: int, case: str, frames: int, repeats: int, seed: int) -> dict:
 
 def markdown(results: list[dict], info: dict[str, str], args) -> str:
     lines = [
-        "## Perception: full-frame detection vs tracking (issue 5, item 3)",
+        "## Perception: full-frame detection vs tracking",
         "",
         f"`PYTHONPATH=src python benchmarks/perception.py --frames {args.frames} --repeats {args.repeats}` — detection + pose "
         "(`Localizer.locate`) per 640×480 frame, on the same pre-rendered frames (rendering not timed): robots driving on "
