@@ -7,7 +7,7 @@ import pytest
 
 from snpd.errors import ParameterError
 from snpd.sim.measurement import CameraModelParams, ModelCamera
-from snpd.sim.paths import Circle, FigureEight, Straight, VelocityProfile, Waypoints, make_path
+from snpd.sim.paths import Circle, CsvPath, FigureEight, Straight, VelocityProfile, Waypoints, make_path
 from snpd.control.formation import wrap_angle
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
@@ -147,7 +147,7 @@ def test_waypoints_visits_points():
 def test_velocity_profile_from_csv(tmp_path):
     f = tmp_path / "profile.csv"
     f.write_text("t,v,omega\n0,0.1,0\n1,0.2,0.5\n2,0,0\n")
-    prof = make_path({"kind": "csv", "file": "profile.csv"}, base_dir=tmp_path)
+    prof = make_path(CsvPath("profile.csv"), base_dir=tmp_path)  # the file relative to the config's folder
     v, w = prof.command(np.array([0.5, 1.0, 1.5, 2.5]))
     np.testing.assert_allclose(v, [0.1, 0.2, 0.2, 0.0])
     np.testing.assert_allclose(w, [0.0, 0.5, 0.5, 0.0])
@@ -166,16 +166,15 @@ def test_bad_csv_profiles(tmp_path, text, name):
     assert info.value.name == name
 
 
-@pytest.mark.parametrize("spec, name", [
-    ({"kind": "spiral"}, "path.kind"),
-    ({"kind": "circle", "radius": 0.0}, "path.radius"),
-    ({"kind": "circle", "speed": -1.0}, "path.speed"),
-    ({"kind": "circle", "sped": 1.0}, "path.sped"),
-    ({"kind": "csv", "file": "/nonexistent.csv"}, "path.file"),
+@pytest.mark.parametrize("make, name", [  # unknown kinds and keys: tests/test_config_sections.py
+    (lambda: Circle(radius=0.0), "path.radius"),
+    (lambda: Circle(speed=-1.0), "path.speed"),
+    (lambda: Straight(initial_pose=(0.0, 1.0)), "path.initial_pose"),
+    (lambda: make_path(CsvPath("/nonexistent.csv")), "path.file"),
 ])
-def test_bad_path_specs(spec, name):
+def test_bad_path_specs(make, name):
     with pytest.raises(ParameterError) as info:
-        make_path(spec)
+        make()
     assert info.value.name == name
 
 

@@ -10,7 +10,7 @@ import yaml
 pytest.importorskip("cv2")
 
 from snpd.experiments.config import ConfigError  # noqa: E402
-from snpd.experiments.scenario import RENDER_DEFAULTS, Scenario  # noqa: E402
+from snpd.experiments.scenario import Scenario  # noqa: E402
 from snpd.ros.settings import load_settings, resolved_dict, settings_from_dict  # noqa: E402
 from snpd.ros.vision_plugins import make_locate, make_render  # noqa: E402
 from snpd.vision import wrap_angle  # noqa: E402
@@ -29,7 +29,7 @@ def _err(found, truth):
 def test_render_mode_defaults_locate_true_poses_within_mm():
     """No vision section, camera_kind render: wT_c calibrated from rendered frames of the empty floor
     (as `snpd reproduce --camera render`); issue 3 asks <= 5 mm / 0.5 deg worst per robot."""
-    s = Scenario(camera_kind="render", render={**RENDER_DEFAULTS, "frame_loss": 0.0})
+    s = Scenario(camera_kind="render", render={"frame_loss": 0.0})
     render, k = make_render(s, ROBOTS)
     assert (k.width, k.height, k.fx) == (640, 480, 623.71) and len(k.distortion) == 5
     locate = make_locate(s, ROBOTS)
@@ -42,12 +42,12 @@ def test_render_mode_defaults_locate_true_poses_within_mm():
 
 
 def test_render_motion_blur_and_frame_loss():
-    s = Scenario(camera_kind="render", render={**RENDER_DEFAULTS, "frame_loss": 0.5})
+    s = Scenario(camera_kind="render", render={"frame_loss": 0.5})
     render, _ = make_render(s, ROBOTS)
     frames = [render(POSES, None) for _ in range(40)]
     lost = sum(f is None for f in frames)
     assert 8 < lost < 32  # ~50 %
-    s = Scenario(camera_kind="render", render={**RENDER_DEFAULTS, "frame_loss": 0.0})
+    s = Scenario(camera_kind="render", render={"frame_loss": 0.0})
     render, _ = make_render(s, ROBOTS)
     r = render.renderer
     sharp = r.render(POSES, None)  # noise-free
@@ -58,7 +58,7 @@ def test_render_motion_blur_and_frame_loss():
 def test_vision_section_live_calibration_from_camera_info(tmp_path):
     """A real-camera config: intrinsics from camera_info, no world_from_camera: calibrated from the
     floor reference tag over the first calibration_frames images, then poses."""
-    s = Scenario(camera_kind="render", render={**RENDER_DEFAULTS, "frame_loss": 0.0})
+    s = Scenario(camera_kind="render", render={"frame_loss": 0.0})
     render, k = make_render(s, ROBOTS)
     ref = render.renderer.options.reference_tag
     vision = {"reference_tag": {"id": ref[0], "size": ref[1], "pose": list(ref[2])}, "calibration_frames": 5,

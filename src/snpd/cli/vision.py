@@ -17,7 +17,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 
-__all__ = ["register", "cmd_locate", "cmd_calibrate", "read_image"]
+__all__ = ["register", "cmd_locate", "cmd_calibrate", "read_image", "load_vision_config"]
 
 
 def read_image(path: str) -> np.ndarray:
@@ -38,9 +38,21 @@ def read_image(path: str) -> np.ndarray:
     return as_gray_uint8(img, name=f"IMAGE {path}")
 
 
-def _load(args: argparse.Namespace):
-    from snpd.vision.settings import load_vision_config
+def load_vision_config(path: str | Path):
+    """The :class:`~snpd.vision.settings.VisionConfig` of a ``--config`` file: its vision keys at the
+    top level (other keys belong to other parts of the project and are ignored here)."""
+    import dataclasses
 
+    from snpd.experiments.config import load, read_config_file
+    from snpd.vision.settings import VisionConfig, VisionSettings
+
+    data = read_config_file(path)
+    keys = {f.name for f in dataclasses.fields(VisionSettings)}
+    settings = load(VisionSettings, {k: v for k, v in data.items() if k in keys}, "")
+    return VisionConfig.from_settings(settings, base_dir=Path(path).parent)
+
+
+def _load(args: argparse.Namespace):
     cfg = load_vision_config(args.config)
     detector = cfg.make_detector()
     return cfg, detector

@@ -11,19 +11,27 @@ Presets, scaled by ``spacing`` (all followers reference the lead robot unless no
 * ``line_abreast``: beside the leader, alternately left and right, ``(0, +-k s)``;
 * ``wedge``: a V opening backwards, rows ``(-k s, +-k s)``;
 * ``diamond``: ``(-s, s)``, ``(-s, -s)``, ``(-2 s, 0)``, then further diamonds behind.
+
+In a config a formation is a :class:`FormationPreset` (``{shape, followers, spacing, chain}``) or a
+:class:`CustomFormation` (``{followers: [{leader, reference}, ...]}``); a :class:`FormationSwitch`
+is ``{time, blend, **formation}``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Sequence, Union
 
 import numpy as np
 
+from snpd.checks import boolean, integer, nonnegative, number, pair
 from snpd.errors import ParameterError
 
-__all__ = ["Formation", "preset", "formation_from_spec", "ReferenceSchedule", "SHAPES", "smoothstep"]
+__all__ = [
+    "Formation", "preset", "FormationPreset", "FollowerSpec", "CustomFormation", "FormationSpec", "FormationSwitch",
+    "formation_from_spec", "ReferenceSchedule", "SHAPES", "smoothstep",
+]
 
 SHAPES = ("column", "line_abreast", "wedge", "diamond")
 
@@ -97,28 +105,75 @@ def preset(shape: str, n: int, spacing: float = 0.5, chain: bool = False) -> For
     return Formation((0,) * n, tuple(refs))
 
 
-def formation_from_spec(spec: dict[str, Any]) -> Formation:
-    """``{"shape", "followers": n, "spacing", "chain"}`` or ``{"followers": [{"leader", "reference"}, ...]}``."""
-    spec = dict(spec)
-    followers = spec.get("followers")
-    if isinstance(followers, list):
-        extra = set(spec) - {"followers"}
-        if extra:
-            raise ParameterError(f"formation.{sorted(extra)[0]}", spec[sorted(extra)[0]], "custom followers take no other keys")
-        parents, refs = [], []
-        for j, f in enumerate(followers):
-            if not isinstance(f, dict) or set(f) - {"leader", "reference"} or "reference" not in f:
-                raise ParameterError(f"formation.followers[{j}]", f, "must be {leader: index, reference: [x, y]}")
-            parents.append(f.get("leader", 0))
-            refs.append(tuple(float(v) for v in f["reference"]))
-        return Formation(tuple(parents), tuple(refs))
-    known = {"shape", "followers", "spacing", "chain"}
-    for key in spec:
-        if key not in known:
-            raise ParameterError(f"formation.{key}", spec[key], f"unknown key; known keys: {', '.join(sorted(known))}")
-    if "shape" not in spec:
-        raise ParameterError("formation.shape", None, "give a shape (with followers and spacing) or a list of followers")
-    return preset(spec["shape"], spec.get("followers", 1), spec.get("spacing", 0.5), bool(spec.get("chain", False)))
+@dataclass(frozen=True)
+class FormationPreset:
+    """A preset shape (see the module docstring) of ``followers`` robots ``spacing`` m apart.
+    ``followers`` None: one in a scenario's formation, as many as the formation has in a switch."""
+
+    shape: str
+    followers: int | None = None
+    spacing: float = 0.5
+    chain: bool = False
+
+    def __post_init__(self) -> None:
+        if self.followers is not None:
+            object.__setattr__(self, "followers", integer("formation.followers", self.followers, 1))
+        object.__setattr__(self, "spacing", number("formation.spacing", self.spacing, "must be a finite distance > 0"))
+        object.__setattr__(self, "chain", boolean("formation.chain", self.chain))
+        preset(self.shape, self.followers or 1, self.spacing, self.chain)  # validates shape, spacing, chain
+
+
+@dataclass(frozen=True, kw_only=True)
+class FollowerSpec:
+    """One follower of a custom formation: its ``leader`` (0 the lead robot, k follower k) and its
+    ``reference`` ``(x*, y*)`` in that leader's frame."""
+
+    leader: int = 0
+    reference: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "leader", integer("leader", self.leader, 0))
+        object.__setattr__(self, "reference", pair("reference", self.reference, "must be a finite (x*, y*) pair"))
+
+
+@dataclass(frozen=True)
+class CustomFormation:
+    """Who follows whom at which reference, follower by follower (chains and trees)."""
+
+    followers: tuple[FollowerSpec, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "followers", tuple(self.followers))
+        formation_from_spec(self)  # validates the leaders (in range, no cycle) and the count
+
+
+FormationSpec = Union[FormationPreset, CustomFormation]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FormationSwitch:
+    """At ``time`` (s) the references move to those of ``formation`` along a smoothstep over
+    ``blend`` s (default 2 s, chosen). Written flat in a config: ``{time, blend, shape, spacing}``."""
+
+    time: float
+    blend: float = 2.0
+    formation: FormationSpec = field(metadata={"inline": True})
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "time", number("formation_switch.time", self.time))
+        object.__setattr__(self, "blend", nonnegative("formation_switch.blend", self.blend, "must be a finite duration >= 0"))
+        if not isinstance(self.formation, (FormationPreset, CustomFormation)):
+            raise ParameterError("formation_switch.formation", self.formation, "must be a FormationPreset or CustomFormation")
+
+
+def formation_from_spec(spec: FormationSpec, followers: int = 1) -> Formation:
+    """The :class:`Formation` of a preset or custom spec; a preset without a follower count gets ``followers``."""
+    if isinstance(spec, CustomFormation):
+        return Formation(tuple(f.leader for f in spec.followers), tuple(f.reference for f in spec.followers))
+    if not isinstance(spec, FormationPreset):
+        raise ParameterError("formation", spec, "must be a FormationPreset or a CustomFormation")
+    n = spec.followers if spec.followers is not None else followers
+    return preset(spec.shape, n, spec.spacing, spec.chain)
 
 
 def smoothstep(x: Any) -> np.ndarray:

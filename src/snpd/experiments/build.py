@@ -4,7 +4,7 @@ formation, schedules and controllers, and simulating it."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,36 +16,19 @@ from snpd.sim.measurement import ModelCamera, OdometryPoses
 from snpd.sim.paths import make_path
 
 if TYPE_CHECKING:
-    from snpd.experiments.scenario import Scenario
+    from collections.abc import Sequence
+
+    from snpd.experiments.scenario import Disturbance, Scenario
 
 __all__ = ["run_scenario", "formation_of", "schedule_of", "follower_starts", "slip_schedule"]
 
 
-def slip_schedule(disturbances: Any, n_robots: int):
-    """``slip(t) -> (n_robots, 2)`` from disturbance specs ``{robot, wheel, start, duration, slip}``
-    (``robot`` 0 is the lead robot, ``k`` follower ``k``; ``wheel`` left, right or both; ``slip`` 1 means
-    the wheel turns without moving the robot, as a tyre spinning in a groove). None without any."""
-    events = []
-    for i, d in enumerate(disturbances):
-        name = f"disturbances[{i}]"
-        if not isinstance(d, dict):
-            raise ParameterError(name, d, "must be {robot, wheel, start, duration, slip}")
-        extra = set(d) - {"robot", "wheel", "start", "duration", "slip"}
-        if extra:
-            raise ParameterError(f"{name}.{sorted(extra)[0]}", d[sorted(extra)[0]], "unknown key; known: robot, wheel, start, duration, slip")
-        robot, wheel = d.get("robot", 1), d.get("wheel", "right")
-        start, dur, amount = d.get("start"), d.get("duration"), d.get("slip", 1.0)
-        if not (isinstance(robot, int) and 0 <= robot < n_robots):
-            raise ParameterError(f"{name}.robot", robot, f"must be a robot index 0..{n_robots - 1} (0: the lead robot)")
-        if wheel not in ("left", "right", "both"):
-            raise ParameterError(f"{name}.wheel", wheel, "must be left, right or both")
-        for key, v, lo in (("start", start, 0.0), ("duration", dur, 0.0)):
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v >= lo):
-                raise ParameterError(f"{name}.{key}", v, "must be a finite number of seconds >= 0")
-        if not (isinstance(amount, (int, float)) and 0.0 <= amount <= 1.0):
-            raise ParameterError(f"{name}.slip", amount, "must be in [0, 1] (1: no grip at all)")
-        cols = {"left": [0], "right": [1], "both": [0, 1]}[wheel]
-        events.append((robot, cols, float(start), float(start) + float(dur), float(amount)))
+def slip_schedule(disturbances: Sequence[Disturbance], n_robots: int):
+    """``slip(t) -> (n_robots, 2)`` from the scenario's :class:`~snpd.experiments.scenario.Disturbance`
+    s (the slip of each robot's left and right wheel; overlapping slips of a wheel: the largest).
+    None without any."""
+    events = [(d.robot, {"left": [0], "right": [1], "both": [0, 1]}[d.wheel], d.start, d.start + d.duration, d.slip)
+              for d in disturbances]
     if not events:
         return None
 
@@ -61,27 +44,17 @@ def slip_schedule(disturbances: Any, n_robots: int):
 def formation_of(s: Scenario) -> Formation:
     """Who follows whom and at which reference (the paper's single follower by default)."""
     if s.formation is not None:
-        if not isinstance(s.formation, dict):
-            raise ParameterError("formation", s.formation, "must be a mapping (a preset or a list of followers)")
         return formation_from_spec(s.formation)
     # without a formation: every follower follows the lead robot; the follower count is the number
     # of references or of start poses, a single one of either being shared by all
     refs = np.atleast_2d(np.asarray(s.controller.reference, dtype=float))
     n = max(len(refs), len(np.atleast_2d(np.asarray(s.follower_initial, dtype=float))))
-    if len(refs) not in (1, n):
-        raise ParameterError("controller.reference", s.controller.reference, f"needs one (x*, y*) pair or one per follower ({n})")
     refs = np.broadcast_to(refs, (n, 2))
     return Formation((0,) * n, tuple(tuple(float(v) for v in r) for r in refs))
 
 def schedule_of(s: Scenario, form: Formation | None = None) -> ReferenceSchedule:
     form = form or formation_of(s)
-    switches = []
-    for i, sw in enumerate(s.formation_switches):
-        if not isinstance(sw, dict) or "time" not in sw:
-            raise ParameterError(f"formation_switches[{i}]", sw, "must be {time, blend, shape/followers...}")
-        spec = {k: v for k, v in sw.items() if k not in ("time", "blend")}
-        spec.setdefault("followers", form.n) if "shape" in spec else None
-        switches.append((float(sw["time"]), formation_from_spec(spec), float(sw.get("blend", 2.0))))
+    switches = [(sw.time, formation_from_spec(sw.formation, form.n), sw.blend) for sw in s.formation_switches]
     return ReferenceSchedule(form, switches)
 
 def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
@@ -102,18 +75,12 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
         from snpd.sim.render import make_rendered_camera
     except ImportError as exc:  # the optional vision dependencies
         raise ParameterError("camera_kind", "render", f"needs the vision extra (pip install 'snpd[vision]'): {exc}") from exc
-    opts = dict(s.render)
-    if "center" in opts:
-        opts["center"] = tuple(opts["center"])
-    from snpd.experiments.scenario import RENDER_DEFAULTS
-
-    loss = opts.pop("frame_loss", RENDER_DEFAULTS["frame_loss"])
-    try:
-        return make_rendered_camera(
-            n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames, drop_probability=loss, **opts,
-        )
-    except TypeError as exc:
-        raise ParameterError("render", s.render, str(exc)) from exc
+    r = s.render
+    return make_rendered_camera(
+        n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames, drop_probability=r.frame_loss,
+        center=r.center, camera_height=r.camera_height, detector=r.detector.kwargs(), checks=r.checks,
+        world_from_camera=r.world_from_camera, calibration_frames=r.calibration_frames,
+    )
 
 def run_scenario(
     s: Scenario, base_dir: str | Path | None = None, controller: FormationController | None = None

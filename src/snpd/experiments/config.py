@@ -1,26 +1,55 @@
-"""Typed, validated configuration: YAML <-> :class:`~snpd.experiments.scenario.Scenario`.
+"""Typed, validated configuration: the one loader from plain data (YAML) to the project's frozen
+configuration classes, and back.
 
-A YAML file overrides any parameter of the defaults; unknown keys and wrongly typed values are
-rejected with the full key path, before anything runs. Under ``controller``, a ``neuron`` mapping
-applies to both neurons and ``neuron_x`` / ``neuron_y`` override one of them.
+:func:`load` builds any configuration class from plain data, guided by its type hints: the
+:class:`~snpd.experiments.scenario.Scenario` and its sections, the ``ros:`` section
+(:class:`snpd.ros.settings.RosParams`), the ``vision:`` section
+(:class:`snpd.vision.settings.VisionSettings`) and sweep specifications
+(:class:`snpd.experiments.sweep.SweepSpec`). Every class validates itself in ``__post_init__``; the
+loader checks types and keys and names the full key path of a bad value
+(``formation_switches[0].blend``, ``vision.robots.tb3_1.tag_size``). The rules:
+
+* a dataclass is a mapping of its fields; unknown keys are rejected with the known ones listed, a
+  field without a default is required. Fields outside equality (``compare=False``, e.g. the prefix
+  some classes put in their messages) are not keys.
+* a field with ``metadata={"inline": True}`` takes the keys its own class does not know (a formation
+  switch is written ``{time, blend, shape, spacing}``, its formation inline).
+* a union of dataclasses picks its member by the ``kind`` key when the members carry a ``kind``
+  class attribute (the path kinds), else the one member that knows every key given and has its
+  required keys.
+* ``float``, ``int``, ``bool``, ``str`` are checked strictly (a bool is not a number); a tuple of
+  numbers takes nested lists of finite numbers (the class checks the shape); other tuples, lists
+  and ``dict[str, X]`` build their items; ``Any`` passes through.
+
+A YAML file overrides any default. Under ``controller``, a ``neuron`` mapping applies to both neurons
+and ``neuron_x`` / ``neuron_y`` override one of them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import yaml
 
-from snpd.errors import ParameterError
-from snpd.experiments.scenario import Scenario
+from snpd.checks import is_number
 from snpd.control.formation import NeuronParams
+from snpd.errors import ParameterError
 
-__all__ = ["ConfigError", "scenario_from_dict", "scenario_to_dict", "load_scenario", "read_config_file", "dump_yaml", "merge"]
+if TYPE_CHECKING:
+    from snpd.experiments.scenario import Scenario
+
+__all__ = [
+    "ConfigError", "load", "to_plain", "scenario_from_dict", "scenario_to_dict", "load_scenario", "read_config_file",
+    "dump_yaml", "merge",
+]
 
 
 class ConfigError(ParameterError):
@@ -38,131 +67,286 @@ def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _to_plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, (tuple, list)):
-        return [_to_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _to_plain(v) for k, v in value.items()}
-    if hasattr(value, "item") and callable(value.item):  # numpy scalar
-        return value.item()
-    return value
+# --- plain data -> typed ----------------------------------------------------------------------
 
 
-def scenario_to_dict(s: Scenario) -> dict[str, Any]:
-    """The fully resolved scenario as plain YAML-able data (what ``config.yaml`` of a run holds)."""
-    return _to_plain(s)
+def load(hint: Any, data: Any, path: str = "") -> Any:
+    """``data`` (plain mappings, lists, scalars) as a value of type ``hint`` (a configuration class or
+    a type such as ``tuple[Disturbance, ...]``); ``path`` is the key path of ``data`` in the file.
+    Values that already are of the class pass through. Raises :class:`ConfigError`."""
+    return _convert(path, hint, data)
 
 
-def dump_yaml(s: Scenario) -> str:
-    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None)
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+@functools.cache
+def _keys(cls: type) -> tuple[dataclasses.Field, ...]:
+    return tuple(f for f in dataclasses.fields(cls) if f.init and f.compare)
 
 
-def _check_numbers(path: str, v: Any) -> Any:
-    """Nested lists of numbers -> nested tuples; reject anything else."""
+def _required(f: dataclasses.Field) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+
+
+def _tag(cls: type) -> str | None:
+    """The ``kind`` class attribute of a union member (not a field), if any."""
+    kind = getattr(cls, "kind", None)
+    return kind if isinstance(kind, str) and "kind" not in {f.name for f in dataclasses.fields(cls)} else None
+
+
+def _is_union(hint: Any) -> bool:
+    return typing.get_origin(hint) in (typing.Union, types.UnionType)
+
+
+def _numeric(hint: Any) -> bool:
+    """Numbers, or tuples and unions of them (nested): what :func:`_numbers` takes."""
+    if hint in (float, int):
+        return True
+    origin = typing.get_origin(hint)
+    if origin is tuple or _is_union(hint):
+        args = [a for a in typing.get_args(hint) if a is not Ellipsis and a is not type(None)]
+        return bool(args) and all(_numeric(a) for a in args)
+    return False
+
+
+def _numbers(path: str, v: Any) -> Any:
+    """Nested lists of finite numbers -> nested tuples (the numbers as given); reject anything else."""
     if isinstance(v, (list, tuple)):
-        return tuple(_check_numbers(f"{path}[{i}]", x) for i, x in enumerate(v))
-    if not _is_number(v):
+        return tuple(_numbers(f"{path}[{i}]", x) for i, x in enumerate(v))
+    if isinstance(v, np.ndarray):
+        return _numbers(path, v.tolist())
+    if not is_number(v):
         raise ConfigError(path, v, "must be a number")
     if not math.isfinite(float(v)):
         raise ConfigError(path, v, "must be finite")
     return v
 
 
+def _describe(hint: Any) -> str:
+    if dataclasses.is_dataclass(hint) or typing.get_origin(hint) is dict or hint is dict:
+        return "a mapping"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+            type(None): "empty (null)"}.get(hint, "a list")
+
+
 def _convert(path: str, hint: Any, v: Any) -> Any:
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return v
     if dataclasses.is_dataclass(hint):
-        if not isinstance(v, dict):
-            raise ConfigError(path, v, f"must be a mapping of {hint.__name__} parameters")
+        if isinstance(v, hint):
+            return v
         return _build(hint, v, path)
+    if _is_union(hint):
+        return _union(path, hint, args, v)
+    if _numeric(hint) and hint not in (float, int):  # tuples of numbers: the class checks the shape
+        if not isinstance(v, (list, tuple, np.ndarray)):
+            raise ConfigError(path, v, "must be a list of numbers")
+        return _numbers(path, v)
     if hint is float:
-        if not _is_number(v):
+        if not is_number(v):
             raise ConfigError(path, v, "must be a number")
         return float(v)
     if hint is int:
-        if not (isinstance(v, int) and not isinstance(v, bool)):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
             raise ConfigError(path, v, "must be an integer")
-        return v
+        return int(v)
+    if hint is bool:
+        if not isinstance(v, (bool, np.bool_)):
+            raise ConfigError(path, v, "must be true or false")
+        return bool(v)
     if hint is str:
         if not isinstance(v, str):
             raise ConfigError(path, v, "must be a string")
         return v
-    if hint is dict or origin is dict:
-        if not isinstance(v, dict):
+    if hint is type(None):
+        if v is not None:
+            raise ConfigError(path, v, "must be empty (null)")
+        return None
+    if hint is dict or origin in (dict, Mapping):
+        if not isinstance(v, Mapping):
             raise ConfigError(path, v, "must be a mapping")
-        return v
-    if origin in (typing.Union, types.UnionType):
-        if v is None and type(None) in args:
+        value_hint = args[1] if len(args) == 2 else Any
+        out = {}
+        for key, item in v.items():
+            if not isinstance(key, str):
+                raise ConfigError(f"{path}.{key}", item, "keys must be names (strings)")
+            out[key] = _convert(f"{path}.{key}" if path else key, value_hint, item)
+        return out
+    if origin in (tuple, list):
+        if not isinstance(v, (list, tuple)):
+            raise ConfigError(path, v, "must be a list")
+        if origin is list or (len(args) == 2 and args[1] is Ellipsis) or not args:
+            item_hint = args[0] if args else Any
+            items = [_convert(f"{path}[{i}]", item_hint, x) for i, x in enumerate(v)]
+        else:
+            if len(v) != len(args):
+                raise ConfigError(path, v, f"must be a list of {len(args)} items")
+            items = [_convert(f"{path}[{i}]", a, x) for i, (a, x) in enumerate(zip(args, v))]
+        return items if origin is list else tuple(items)
+    raise TypeError(f"snpd.experiments.config.load: no rule for the type {hint!r} (at {path or '<root>'})")
+
+
+def _union(path: str, hint: Any, args: tuple[Any, ...], v: Any) -> Any:
+    if v is None:
+        if type(None) in args:
             return None
-        if float in args and _is_number(v):
+        raise ConfigError(path, v, "must be given (not empty)")
+    classes = [a for a in args if dataclasses.is_dataclass(a)]
+    if classes and isinstance(v, tuple(classes)):
+        return v
+    if classes and isinstance(v, Mapping):
+        return _build(_choose(path, classes, v), v, path)
+    if _numeric(hint):
+        if isinstance(v, (list, tuple, np.ndarray)) and any(typing.get_origin(a) is tuple for a in args):
+            return _numbers(path, v)
+        if float in args and is_number(v):
             return float(v)
-        for arg in args:
-            if arg is not type(None) and (arg is dict or typing.get_origin(arg) is dict) and isinstance(v, dict):
-                return v
-        if not isinstance(v, (list, tuple)):
-            raise ConfigError(path, v, "must be a list of numbers")
-        return _check_numbers(path, v)
-    if origin is tuple:
-        if args and typing.get_origin(args[0]) is dict:  # a list of mappings
-            if not isinstance(v, (list, tuple)) or not all(isinstance(x, dict) for x in v):
-                raise ConfigError(path, v, "must be a list of mappings")
-            return tuple(v)
-        if not isinstance(v, (list, tuple)):
-            raise ConfigError(path, v, "must be a list of numbers")
-        return _check_numbers(path, v)
-    return v
+        if int in args and isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)):
+            return int(v)
+        raise ConfigError(path, v, "must be " + " or ".join(dict.fromkeys(
+            _describe(a) for a in args if a is not type(None))))
+    errors = []
+    for a in args:
+        if a is type(None) or dataclasses.is_dataclass(a):
+            continue
+        try:
+            return _convert(path, a, v)
+        except ConfigError as exc:
+            errors.append(exc)
+    deepest = max(errors, key=lambda e: len(e.name), default=None)
+    if deepest is not None and deepest.name != path:
+        raise deepest  # the member that got furthest: its message is about the value's own items
+    raise ConfigError(path, v, "must be " + " or ".join(dict.fromkeys(_describe(a) for a in args if a is not type(None))))
 
 
-def _build(cls: type, data: dict[str, Any], path: str) -> Any:
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
+def _choose(path: str, classes: list[type], data: Mapping[str, Any]) -> type:
+    tags = {_tag(c): c for c in classes}
+    if None not in tags:
+        kind = data.get("kind")
+        if kind not in tags:
+            raise ConfigError(f"{path}.kind" if path else "kind", kind, f"must be one of {', '.join(tags)}")
+        return tags[kind]
+    given = set(data)
+    fits = [c for c in classes
+            if given <= {f.name for f in _keys(c)} and {f.name for f in _keys(c) if _required(f)} <= given]
+    if len(fits) == 1:
+        return fits[0]
+    forms = " or ".join("{" + ", ".join(f.name for f in _keys(c)) + "}" for c in classes)
+    raise ConfigError(path or "<root>", dict(data), f"must be {forms}")
+
+
+def _full_name(path: str, names: set[str], name: str) -> str:
+    """The full key path of an error a class raised about one of its fields: classes name their
+    fields as they know them (``speed``, ``path.speed``, ``mount.height``)."""
+    if not path or name == path or name.startswith((f"{path}.", f"{path}[")):
+        return name
+    parts = name.split(".")
+    for i, part in enumerate(parts):
+        if part.split("[")[0] in names:
+            return ".".join([path, *parts[i:]])
+    return f"{path}.{name}"
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(path or "<root>", data, f"must be a mapping of {cls.__name__} parameters")
+    hints, keys = _hints(cls), _keys(cls)
+    names = [f.name for f in keys]
+    inline = next((f.name for f in keys if f.metadata.get("inline")), None)
+    tag = _tag(cls)
     prefix = f"{path}." if path else ""
     kwargs: dict[str, Any] = {}
+    rest: dict[str, Any] = {}
     for key, value in data.items():
-        if key not in names:
+        if key == "kind" and tag is not None:
+            if value != tag:
+                raise ConfigError(f"{prefix}kind", value, f"must be {tag!r} for {cls.__name__}")
+        elif key in names and key != inline:
+            kwargs[key] = _convert(f"{prefix}{key}", hints[key], value)
+        elif inline is not None:
+            rest[key] = value
+        else:
             raise ConfigError(f"{prefix}{key}", value, f"unknown key; known keys: {', '.join(names)}")
-        kwargs[key] = _convert(f"{prefix}{key}", hints[key], value)
+    if inline is not None:
+        kwargs[inline] = _convert(path, hints[inline], rest)  # the inline keys sit at this level
+    for f in keys:
+        if f.name not in kwargs and _required(f):
+            raise ConfigError(f"{prefix}{f.name}", None, "is required")
     try:
         return cls(**kwargs)
     except ConfigError:
         raise
     except ParameterError as exc:
-        name = exc.name
-        leaf = name.rsplit(".", 1)[-1]
-        if not path or name.startswith(path):
-            full = name  # already a full key path
-        elif leaf in names:
-            full = f"{prefix}{leaf}"  # a field of this mapping, named by the class itself
-        else:
-            full = f"{prefix}{name}"
-        raise ConfigError(full, exc.value, exc.reason) from exc
+        raise ConfigError(_full_name(path, set(names), exc.name), exc.value, exc.reason) from exc
+
+
+# --- typed -> plain data ----------------------------------------------------------------------
+
+
+def to_plain(value: Any) -> Any:
+    """A configuration value as plain YAML-able data that :func:`load` reads back to an equal value."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out: dict[str, Any] = {}
+        tag = _tag(type(value))
+        if tag is not None:
+            out["kind"] = tag
+        for f in _keys(type(value)):
+            v = to_plain(getattr(value, f.name))
+            if f.metadata.get("inline") and isinstance(v, dict):
+                out.update(v)
+            else:
+                out[f.name] = v
+        return out
+    if isinstance(value, (tuple, list)):
+        return [to_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+# --- the scenario -----------------------------------------------------------------------------
+
+
+def scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    """The fully resolved scenario as plain YAML-able data (what ``config.yaml`` of a run holds)."""
+    return to_plain(s)
+
+
+def dump_yaml(s: Scenario) -> str:
+    return yaml.safe_dump(scenario_to_dict(s), sort_keys=False, default_flow_style=None)
 
 
 def scenario_from_dict(data: dict[str, Any] | None) -> Scenario:
     """Defaults overridden by ``data`` (nested mappings), validated. Raises :class:`ConfigError`."""
-    data = dict(data or {})
-    if not isinstance(data, dict):
+    from snpd.experiments.scenario import Scenario  # scenario.py builds its sections with load()
+
+    if data is not None and not isinstance(data, Mapping):
         raise ConfigError("<root>", data, "the configuration must be a mapping")
+    data = dict(data or {})
     ctrl = data.get("controller")
-    if isinstance(ctrl, dict) and "neuron" in ctrl:
+    if isinstance(ctrl, Mapping) and "neuron" in ctrl:
         ctrl = dict(ctrl)
         both = ctrl.pop("neuron")
-        if not isinstance(both, dict):
+        if not isinstance(both, Mapping):
             raise ConfigError("controller.neuron", both, "must be a mapping of neuron parameters")
-        _build(NeuronParams, both, "controller.neuron")  # so an error names the key the user wrote
+        load(NeuronParams, both, "controller.neuron")  # so an error names the key the user wrote
         for axis in ("neuron_x", "neuron_y"):
             own = ctrl.get(axis, {})
-            if not isinstance(own, dict):
+            if not isinstance(own, Mapping):
                 raise ConfigError(f"controller.{axis}", own, "must be a mapping of neuron parameters")
-            ctrl[axis] = merge(both, own)
+            ctrl[axis] = merge(dict(both), dict(own))
         data["controller"] = ctrl
-    return _build(Scenario, data, "")
+    return load(Scenario, data, "")
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:

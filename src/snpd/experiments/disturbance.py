@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from snpd.experiments.config import dump_yaml  # noqa: E402
+from snpd.experiments.config import dump_yaml, to_plain  # noqa: E402
 from snpd.errors import ParameterError  # noqa: E402
 from snpd.experiments.build import run_scenario
 from snpd.experiments.metrics import summarize
@@ -67,7 +67,7 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
         scenario = replace(scenario, disturbances=(dict(DEFAULT_DISTURBANCE),))
     if scenario.camera_kind == "odometry":
         raise ParameterError("camera_kind", "odometry", "the camera variant needs 'model' or 'render'")
-    dist = scenario.disturbances[0]
+    dist = to_plain(scenario.disturbances[0])
     out = Path(out_dir)
     variants = {"camera": scenario, "odometry": replace(scenario, camera_kind="odometry")}
     runs, top = {}, {}
@@ -81,14 +81,14 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
     cam, odo = top["camera"]["disturbance"], top["odometry"]["disturbance"]
     ratio = odo["true_rms_after_m"] / cam["true_rms_after_m"] if cam["true_rms_after_m"] else None
     top["odometry_over_camera_true_rms_after"] = ratio
-    top["disturbances"] = list(scenario.disturbances)
+    top["disturbances"] = to_plain(scenario.disturbances)
     plot_disturbance(runs, scenario, out / "disturbance.png", ratio)
     (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
     return top
 
 
 def plot_disturbance(runs: dict[str, dict[str, np.ndarray]], s: Scenario, path: Path, ratio: float | None) -> Path:
-    dist = s.disturbances[0]
+    dist = to_plain(s.disturbances[0])
     j = int(dist.get("robot", 1)) - 1
     t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
     colors = {"camera": "tab:blue", "odometry": "tab:orange"}

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from snpd.checks import positive
+from snpd.errors import ParameterError
 from snpd.experiments.build import formation_of
 
 if TYPE_CHECKING:
@@ -20,13 +22,23 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Metrics:
-    """Thresholds of the metrics. All chosen; ``failure`` follows the definition in the README."""
+    """Thresholds of the metrics (the ``metrics:`` section). All chosen; ``failure`` follows the
+    definition in the README (:func:`failure_time`). Errors in m, windows in s; all > 0, and
+    ``saturation_share`` is a share of the window in (0, 1]."""
 
     converged_error: float = 0.02
     failure_error: float = 0.1
     saturation_window: float = 5.0
     saturation_share: float = 0.5
     last_window: float = 10.0
+
+    def __post_init__(self) -> None:
+        for key in ("converged_error", "failure_error", "saturation_window", "last_window"):
+            object.__setattr__(self, key, positive(f"metrics.{key}", getattr(self, key)))
+        share = positive("metrics.saturation_share", self.saturation_share, "must be in (0, 1]")
+        if share > 1:
+            raise ParameterError("metrics.saturation_share", self.saturation_share, "must be in (0, 1]")
+        object.__setattr__(self, "saturation_share", share)
 
 def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
     """First time, after the error norm first fell under ``converged_error``, that the error exceeds

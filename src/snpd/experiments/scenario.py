@@ -1,56 +1,123 @@
-"""A scenario: every parameter of one closed-loop run (the paper's Sec. 5 experiment is the default)."""
+"""A scenario: every parameter of one closed-loop run (the paper's Sec. 5 experiment is the default),
+with the two sections that only a scenario has: the rendered camera and the disturbances."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Any
+import functools
+import typing
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from snpd.checks import choice, fraction, integer, nonnegative, number_array, pair, positive
 from snpd.control.formation import ControllerParams
+from snpd.control.shapes import FormationPreset, FormationSpec, FormationSwitch
 from snpd.errors import ParameterError
-from snpd.experiments.build import follower_starts, formation_of, schedule_of, slip_schedule
+from snpd.experiments.build import formation_of, schedule_of
+from snpd.experiments.config import load
 from snpd.experiments.metrics import Metrics
 from snpd.sim.measurement import CameraModelParams
-from snpd.sim.paths import make_path
+from snpd.sim.paths import Circle, PathSpec
 from snpd.sim.turtlebot3 import TurtleBot3Params
+from snpd.vision.camera import check_transform
+from snpd.vision.localize import Checks
+from snpd.vision.settings import DetectorSettings
 
-__all__ = ["Scenario", "with_lambda", "RENDER_DEFAULTS", "RENDER_KEYS"]
+__all__ = ["Scenario", "RenderSection", "Disturbance", "with_lambda"]
 
 
-# Options of the rendered camera (snpd.sim.render.make_rendered_camera). The camera hangs 3.0 m
-# above the floor (chosen: a typical lab ceiling; at 2 m both robots are in view in only about
-# half of the frames), over (0, 0.75): its 5 degree tilt shifts the view by about 0.25 m towards
-# -y, and this keeps both robots' paths on the default circle (y from -0.25 to 1.45 m) at least
-# 45 px inside the image (over (0, 0.55) the follower left the view for 4 s). quad_decimate 1.5
-# because at 3 m the 0.10 m tags span about 22 px and decimation 2 misses them in about 11 % of
-# frames (measured).
-# frame_loss: frames lost in transport (chosen, 1 %); missed detections come from the pipeline itself,
-# so camera.drop_probability (the fast model's total) does not apply to the rendered camera.
-RENDER_DEFAULTS: dict[str, Any] = {
-    "center": [0.0, 0.75], "camera_height": 3.0, "detector": {"quad_decimate": 1.5}, "frame_loss": 0.01,
-}
+@dataclass(frozen=True)
+class RenderSection:
+    """The rendered camera (``camera_kind: render``, :func:`snpd.sim.render.make_rendered_camera`).
 
-RENDER_KEYS = frozenset({"center", "camera_height", "detector", "checks", "world_from_camera", "calibration_frames", "frame_loss"})
+    The camera hangs ``camera_height`` 3.0 m above the floor (chosen: a typical lab ceiling; at 2 m,
+    the renderer's own default, both robots are in view in only about half of the frames), over
+    ``center`` (0, 0.75): its 5 degree tilt shifts the view by about 0.25 m towards -y, and this keeps
+    both robots' paths on the default circle (y from -0.25 to 1.45 m) at least 45 px inside the image
+    (over (0, 0.55) the follower left the view for 4 s). ``detector`` quad_decimate 1.5 because at 3 m
+    the 0.10 m tags span about 22 px and decimation 2 (the detector's default) misses them in about
+    11 % of frames (measured); the other detector options and ``checks`` are the vision defaults.
+    ``world_from_camera``: ``"calibrate"`` (from ``calibration_frames`` = 30 rendered frames of the
+    floor reference tag, as ``snpd calibrate`` does), ``"true"`` (the renderer's exact pose) or a 4x4
+    matrix. ``frame_loss``: frames lost in transport (chosen, 1 %); missed detections come from the
+    pipeline itself, so ``camera.drop_probability`` (the fast model's total) does not apply here.
+    """
+
+    center: tuple[float, float] = (0.0, 0.75)
+    camera_height: float = 3.0
+    detector: DetectorSettings = field(default_factory=lambda: DetectorSettings(quad_decimate=1.5))
+    checks: Checks = field(default_factory=Checks)
+    world_from_camera: str | tuple[tuple[float, ...], ...] = "calibrate"
+    calibration_frames: int = 30
+    frame_loss: float = 0.01
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", pair("render.center", self.center, "must be a floor point (x, y)"))
+        object.__setattr__(self, "camera_height", positive("render.camera_height", self.camera_height))
+        if isinstance(self.world_from_camera, str):
+            choice("render.world_from_camera", self.world_from_camera, ("calibrate", "true"))
+        else:
+            T = check_transform("render.world_from_camera", self.world_from_camera)
+            object.__setattr__(self, "world_from_camera", tuple(tuple(float(v) for v in row) for row in T))
+        object.__setattr__(self, "calibration_frames", integer("render.calibration_frames", self.calibration_frames, 1))
+        object.__setattr__(self, "frame_loss", fraction("render.frame_loss", self.frame_loss))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Disturbance:
+    """A wheel slip from ``start`` for ``duration`` s: ``robot`` 0 is the lead robot, ``k`` follower
+    ``k`` (default 1); ``wheel`` left, right (default) or both; ``slip`` 1 (default) means the wheel
+    turns without moving the robot, as a tyre spinning in a groove, 0 full grip."""
+
+    robot: int = 1
+    wheel: str = "right"
+    start: float
+    duration: float
+    slip: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", integer("disturbance.robot", self.robot, 0,
+                                                  "must be a robot index (0: the lead robot)"))
+        choice("disturbance.wheel", self.wheel, ("left", "right", "both"))
+        for key in ("start", "duration"):
+            object.__setattr__(self, key, nonnegative(f"disturbance.{key}", getattr(self, key),
+                                                      "must be a finite number of seconds >= 0"))
+        object.__setattr__(self, "slip", fraction("disturbance.slip", self.slip, closed_top=True,
+                                                  reason="must be in [0, 1] (1: no grip at all)"))
+
+
+# the fields that are configuration classes: a mapping given in Python is built into the class
+_SECTIONS = ("controller", "robot", "camera", "path", "metrics", "render", "disturbances", "formation", "formation_switches")
+
+
+@functools.cache
+def _section_hints() -> dict[str, typing.Any]:
+    hints = typing.get_type_hints(Scenario)
+    return {name: hints[name] for name in _SECTIONS}
+
 
 @dataclass(frozen=True)
 class Scenario:
     """One closed-loop run.
 
-    ``path`` is a path specification (see :func:`snpd.sim.paths.make_path`); the default circle of
-    radius 0.6 m at 0.1 m/s (chosen: the paper gives no path; leader and follower stay inside the
-    2.6 m x 1.9 m field of view that the paper's camera, f = 623.7 px at 640x480, has from a 2.5 m
-    ceiling). ``follower_initial`` is the follower's start pose in the leader's start frame: the
-    default puts the offset point 0.28 m from the reference (chosen). ``camera_kind`` is ``"model"``
-    (fast noise model) or ``"render"`` (rendered frames through the AprilTag pipeline).
+    ``path`` is a path kind of :mod:`snpd.sim.paths`; the default circle of radius 0.6 m at 0.1 m/s
+    (chosen: the paper gives no path; leader and follower stay inside the 2.6 m x 1.9 m field of view
+    that the paper's camera, f = 623.7 px at 640x480, has from a 2.5 m ceiling). ``follower_initial``
+    is the follower's start pose in the leader's start frame: the default puts the offset point
+    0.28 m from the reference (chosen). ``camera_kind`` is ``"model"`` (fast noise model),
+    ``"render"`` (rendered frames through the AprilTag pipeline, ``render``) or ``"odometry"`` (each
+    robot's wheel odometry, one frame late).
 
-    N followers: ``formation`` is a preset (``{shape, followers, spacing, chain}``) or a list of
-    ``{leader, reference}`` (see :mod:`snpd.control.shapes`); ``formation_switches`` are
-    ``{time, blend, **formation}`` with the references moving smoothly over ``blend`` seconds.
-    Without ``formation``, ``controller.reference`` may hold one pair per follower (all following
-    the lead robot). Followers start at ``follower_initial`` (one triple per follower, leader's
-    start frame), or, with a formation and a single triple, at their formation places displaced by
-    ``initial_offset``.
+    N followers: ``formation`` is a :class:`~snpd.control.shapes.FormationPreset` or a
+    :class:`~snpd.control.shapes.CustomFormation`; ``formation_switches`` move the references
+    smoothly to another formation of the same leaders. Without ``formation``,
+    ``controller.reference`` may hold one pair per follower (all following the lead robot).
+    Followers start at ``follower_initial`` (one triple per follower, leader's start frame), or, with
+    a formation and a single triple, at their formation places displaced by ``initial_offset``.
+    ``disturbances`` are wheel slips (:class:`Disturbance`).
+
+    Sections may be given as mappings (as in a config file); they are built into their classes,
+    and every value is validated on construction.
     """
 
     duration: float = 50.0
@@ -59,35 +126,47 @@ class Scenario:
     robot: TurtleBot3Params = field(default_factory=TurtleBot3Params)
     camera: CameraModelParams = field(default_factory=CameraModelParams)
     camera_kind: str = "model"
-    path: dict[str, Any] = field(default_factory=lambda: {"kind": "circle", "radius": 0.6, "speed": 0.1})
-    follower_initial: tuple[float, float, float] = (-0.9, 0.2, 0.0)
+    path: PathSpec = field(default_factory=Circle)
+    follower_initial: tuple[float, float, float] | tuple[tuple[float, float, float], ...] = (-0.9, 0.2, 0.0)
     metrics: Metrics = field(default_factory=Metrics)
-    render: dict[str, Any] = field(default_factory=lambda: dict(RENDER_DEFAULTS))
-    disturbances: tuple[dict[str, Any], ...] = ()
-    formation: dict[str, Any] | None = None
-    formation_switches: tuple[dict[str, Any], ...] = ()
+    render: RenderSection = field(default_factory=RenderSection)
+    disturbances: tuple[Disturbance, ...] = ()
+    formation: FormationSpec | None = None
+    formation_switches: tuple[FormationSwitch, ...] = ()
     initial_offset: tuple[float, float] = (-0.2, 0.2)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.duration, (int, float)) and np.isfinite(self.duration) and self.duration > 0):
-            raise ParameterError("duration", self.duration, "must be a finite number of seconds > 0")
-        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
-            raise ParameterError("seed", self.seed, "must be an integer >= 0")
-        if self.camera_kind not in ("model", "render", "odometry"):
-            raise ParameterError("camera_kind", self.camera_kind, "must be 'model', 'render' or 'odometry'")
-        fi = np.asarray(self.follower_initial, dtype=float)
-        if fi.shape[-1:] != (3,) or not np.all(np.isfinite(fi)):
+        for name, hint in _section_hints().items():
+            object.__setattr__(self, name, load(hint, getattr(self, name), name))
+        positive("duration", self.duration, "must be a finite number of seconds > 0")
+        integer("seed", self.seed, 0)
+        choice("camera_kind", self.camera_kind, ("model", "render", "odometry"))
+        fi = number_array("follower_initial", self.follower_initial)
+        if fi.ndim not in (1, 2) or fi.shape[-1:] != (3,):
             raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
-        make_path(self.path)  # validates the path specification
-        form = formation_of(self)  # validates the formation and its switches
-        schedule_of(self, form)
-        slip_schedule(self.disturbances, form.n + 1)
-        fi = np.asarray(self.follower_initial, dtype=float)
+        pair("initial_offset", self.initial_offset)
+        if isinstance(self.formation, FormationPreset) and self.formation.followers is None:
+            object.__setattr__(self, "formation", replace(self.formation, followers=1))
+        if self.formation is None:  # every follower follows the lead robot: see formation_of
+            refs = np.atleast_2d(np.asarray(self.controller.reference, dtype=float))
+            n = max(len(refs), len(np.atleast_2d(fi)))
+            if len(refs) not in (1, n):
+                raise ParameterError("controller.reference", self.controller.reference,
+                                     f"needs one (x*, y*) pair or one per follower ({n})")
+        form = formation_of(self)
+        # a preset switch without a follower count has the formation's: the resolved config says so
+        object.__setattr__(self, "formation_switches", tuple(
+            replace(sw, formation=replace(sw.formation, followers=form.n))
+            if isinstance(sw.formation, FormationPreset) and sw.formation.followers is None else sw
+            for sw in self.formation_switches))
+        schedule_of(self, form)  # switch times increasing, each switch keeping the leaders
+        for i, d in enumerate(self.disturbances):
+            if d.robot > form.n:
+                raise ParameterError(f"disturbances[{i}].robot", d.robot,
+                                     f"must be a robot index 0..{form.n} (0: the lead robot)")
         if fi.ndim == 2 and fi.shape[0] != form.n:
             raise ParameterError("follower_initial", self.follower_initial, f"needs one (x, y, theta) per follower ({form.n})")
-        for key in self.render:
-            if key not in RENDER_KEYS:
-                raise ParameterError(f"render.{key}", self.render[key], f"unknown key; known keys: {', '.join(sorted(RENDER_KEYS))}")
+
 
 def with_lambda(s: Scenario, lam: float) -> Scenario:
     """The same scenario with the regularization gain of both neurons set to ``lam``."""

@@ -41,11 +41,12 @@ import numpy as np
 import yaml
 
 from snpd.experiments.batch import control_steps, resolve_engine, run_batch
-from snpd.experiments.config import ConfigError, merge, read_config_file, scenario_from_dict
+from snpd.checks import integer
+from snpd.experiments.config import ConfigError, load, merge, read_config_file, scenario_from_dict
 from snpd.errors import ParameterError
 from snpd.experiments.scenario import Scenario
 
-__all__ = ["SweepSpec", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
+__all__ = ["SweepSpec", "RandomPoints", "Distribution", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
 
 # the preset of the README: where does the unregularized controller fail, and how much lambda is
 # enough? Noise levels are the measured rendered-camera noise times 1, 2 and 4; 120 s so that a
@@ -78,16 +79,96 @@ class Run:
 
 
 @dataclass(frozen=True)
-class SweepSpec:
-    base: dict[str, Any]
-    grid: dict[str, Any]
-    random: dict[str, Any] | None
-    seeds: tuple[int, ...]
-    random_seed: int = 0
+class Distribution:
+    """How a random sweep draws one parameter: exactly one of ``uniform: [lo, hi]``,
+    ``loguniform: [lo, hi]`` (lo > 0; uniform in the logarithm) or ``choice: [values...]``."""
+
+    uniform: tuple[float, float] | None = None
+    loguniform: tuple[float, float] | None = None
+    choice: tuple[Any, ...] | None = None
+
+    def __post_init__(self) -> None:
+        given = [k for k in ("uniform", "loguniform", "choice") if getattr(self, k) is not None]
+        if not given:
+            raise ParameterError("uniform", None, "give one of uniform, loguniform or choice")
+        if len(given) > 1:
+            raise ParameterError(given[1], list(getattr(self, given[1])), f"give only one of uniform, loguniform or choice (also: {given[0]})")
+        kind = given[0]
+        arg = getattr(self, kind)
+        if kind == "choice":
+            if not arg:
+                raise ParameterError("choice", list(arg), "must be a non-empty list of values")
+            return
+        if len(arg) != 2 or not arg[0] <= arg[1]:
+            raise ParameterError(kind, list(arg), "must be [lo, hi] with lo <= hi")
+        if kind == "loguniform" and arg[0] <= 0:
+            raise ParameterError(kind, list(arg), "must be [lo, hi] with 0 < lo <= hi")
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in ("uniform", "loguniform", "choice") if getattr(self, k) is not None)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"base": self.base, "grid": self.grid, "random": self.random, "seeds": list(self.seeds),
-                "random_seed": self.random_seed}
+        """As written: ``{kind: [...]}``."""
+        return {k: list(getattr(self, k)) for k in ("uniform", "loguniform", "choice") if getattr(self, k) is not None}
+
+
+@dataclass(frozen=True)
+class RandomPoints:
+    """``n`` points drawn per grid point, each parameter (a dotted scenario key) from its distribution."""
+
+    n: int
+    params: dict[str, Distribution]
+
+    def __post_init__(self) -> None:
+        integer("n", self.n, 1)
+        if not self.params:
+            raise ParameterError("params", self.params, "must map scenario keys to distributions")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep (see the module docstring): ``base`` scenario overrides, ``grid`` axes (a key -> values,
+    or a named axis of zipped keys -> equal-length values), ``random`` points, and the ``seeds`` (a
+    count n: seeds 0..n-1, or a list) of every point; ``random_seed`` seeds the random points."""
+
+    base: dict[str, Any] | None = None
+    grid: dict[str, tuple[Any, ...] | dict[str, tuple[Any, ...]]] | None = None
+    random: RandomPoints | None = None
+    seeds: int | tuple[int, ...] = 1
+    random_seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "base", dict(self.base or {}))
+        grid = {}
+        for name, axis in (self.grid or {}).items():
+            if isinstance(axis, dict):
+                lengths = {len(v) if isinstance(v, (list, tuple)) else -1 for v in axis.values()}
+                if -1 in lengths or len(lengths) != 1 or 0 in lengths:
+                    raise ParameterError(f"sweep.grid.{name}", axis, "a named axis maps keys to non-empty lists of equal length")
+                grid[name] = {k: tuple(v) for k, v in axis.items()}
+            elif not isinstance(axis, (list, tuple)) or not axis:
+                raise ParameterError(f"sweep.grid.{name}", axis, "must be a non-empty list of values")
+            else:
+                grid[name] = tuple(axis)
+        object.__setattr__(self, "grid", grid)
+        seeds = self.seeds
+        if isinstance(seeds, (list, tuple)):
+            if not seeds:
+                raise ParameterError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
+            seeds = tuple(integer(f"sweep.seeds[{i}]", s, 0) for i, s in enumerate(seeds))
+        else:
+            seeds = tuple(range(integer("sweep.seeds", seeds, 1, "must be a count >= 1 or a list of integer seeds >= 0")))
+        object.__setattr__(self, "seeds", seeds)
+        integer("sweep.random_seed", self.random_seed, 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """As a sweep file writes it (``sweep.yaml`` of the results; ``resume`` compares it)."""
+        rnd = None if self.random is None else {
+            "n": self.random.n, "params": {k: d.to_dict() for k, d in self.random.params.items()}}
+        grid = {name: {k: list(v) for k, v in axis.items()} if isinstance(axis, dict) else list(axis)
+                for name, axis in self.grid.items()}
+        return {"base": self.base, "grid": grid, "random": rnd, "seeds": list(self.seeds), "random_seed": self.random_seed}
 
 
 def _nest(dotted: str, value: Any) -> dict[str, Any]:
@@ -109,52 +190,7 @@ def load_sweep(source: str | Path | dict[str, Any]) -> SweepSpec:
         data = dict(PRESETS[source])
     else:
         data = read_config_file(source)
-    known = {"base", "grid", "random", "seeds", "random_seed"}
-    for key in data:
-        if key not in known:
-            raise ConfigError(f"sweep.{key}", data[key], f"unknown key; known keys: {', '.join(sorted(known))}")
-    base = data.get("base") or {}
-    if not isinstance(base, dict):
-        raise ConfigError("sweep.base", base, "must be a mapping of scenario parameters")
-    grid = data.get("grid") or {}
-    if not isinstance(grid, dict):
-        raise ConfigError("sweep.grid", grid, "must be a mapping of parameter -> list of values")
-    for name, axis in grid.items():
-        if isinstance(axis, dict):
-            lengths = {len(v) if isinstance(v, list) else -1 for v in axis.values()}
-            if -1 in lengths or len(lengths) != 1 or 0 in lengths:
-                raise ConfigError(f"sweep.grid.{name}", axis, "a named axis maps keys to non-empty lists of equal length")
-        elif not isinstance(axis, list) or not axis:
-            raise ConfigError(f"sweep.grid.{name}", axis, "must be a non-empty list of values")
-    rnd = data.get("random")
-    if rnd is not None:
-        if not isinstance(rnd, dict) or not isinstance(rnd.get("n"), int) or rnd["n"] < 1 or not isinstance(rnd.get("params"), dict):
-            raise ConfigError("sweep.random", rnd, "needs n (an integer >= 1) and params (key -> {uniform|loguniform: [lo, hi]} or {choice: [...]})")
-        for key, dist in rnd["params"].items():
-            ok = isinstance(dist, dict) and len(dist) == 1
-            kind, arg = next(iter(dist.items())) if ok else (None, None)
-            if kind in ("uniform", "loguniform"):
-                ok = isinstance(arg, list) and len(arg) == 2 and all(isinstance(a, (int, float)) for a in arg) and arg[0] <= arg[1]
-                ok = ok and (kind == "uniform" or arg[0] > 0)
-            elif kind == "choice":
-                ok = isinstance(arg, list) and len(arg) > 0
-            else:
-                ok = False
-            if not ok:
-                raise ConfigError(f"sweep.random.params.{key}", dist, "must be {uniform: [lo, hi]}, {loguniform: [lo, hi]} (lo > 0) or {choice: [...]}")
-    seeds = data.get("seeds", 1)
-    if isinstance(seeds, int) and not isinstance(seeds, bool) and seeds >= 1:
-        seeds = tuple(range(seeds))
-    elif isinstance(seeds, list) and seeds and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
-        seeds = tuple(seeds)
-    else:
-        raise ConfigError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
-    rs = data.get("random_seed", 0)
-    if not isinstance(rs, int) or rs < 0:
-        raise ConfigError("sweep.random_seed", rs, "must be an integer >= 0")
-    if not grid and rnd is None:
-        grid = {}
-    return SweepSpec(base=base, grid=grid, random=rnd, seeds=seeds, random_seed=rs)
+    return load(SweepSpec, data, "sweep")
 
 
 def _points(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -171,10 +207,10 @@ def _points(spec: SweepSpec) -> list[dict[str, Any]]:
     rng = np.random.default_rng(spec.random_seed)
     out = []
     for gp in grid_points:
-        for _ in range(spec.random["n"]):
+        for _ in range(spec.random.n):
             p = dict(gp)
-            for key, dist in spec.random["params"].items():
-                kind, arg = next(iter(dist.items()))
+            for key, dist in spec.random.params.items():
+                kind, arg = dist.kind, getattr(dist, dist.kind)
                 if kind == "uniform":
                     p[key] = float(rng.uniform(arg[0], arg[1]))
                 elif kind == "loguniform":

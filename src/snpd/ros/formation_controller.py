@@ -125,16 +125,16 @@ class FormationControllerNode(SnpdNode):
     def _on_formation(self, msg) -> None:
         import json
 
-        from snpd.control.shapes import formation_from_spec
+        from snpd.control.shapes import FormationSwitch, formation_from_spec
+        from snpd.experiments.config import load
 
         try:
             spec = json.loads(msg.data)
             if not isinstance(spec, dict):
                 raise ValueError("must be a JSON object")
-            blend = float(spec.pop("blend", 2.0))
-            if "shape" in spec:
-                spec.setdefault("followers", len(self.followers))
-            new = formation_from_spec(spec)
+            switch = load(FormationSwitch, {**spec, "time": 0.0}, "/formation")  # the time is now
+            blend = switch.blend
+            new = formation_from_spec(switch.formation, len(self.followers))
             self.schedule.switches.append((self.now_s() - self.t0, new, blend))
             ReferenceSchedule(self.schedule.start, self.schedule.switches)  # validates: same leaders, times
         except (ValueError, TypeError) as exc:

@@ -1,26 +1,26 @@
 """The ``ros:`` section of the config file, and config <-> ROS parameters. No rclpy import.
 
-One YAML file configures the CLI and every node: the scenario keys (validated by
-:func:`snpd.experiments.config.scenario_from_dict`), a ``ros:`` mapping validated here by
-:func:`ros_params_from_dict`, and an optional ``vision:`` mapping for the localizer (the keys of
-``snpd locate --config``; validated by :func:`snpd.ros.vision_plugins.check_vision`, which imports
-snpd.vision only when the section is present). The scenario's own top-level ``camera:`` is the
-measurement model's (rate, latency, noise), hence the separate section. Every node declares each scalar or flat-list leaf of both as a ROS
-parameter with a dotted name (``controller.limits.v_max``, ``ros.stale_limit``), so any of them can be
+One YAML file configures the CLI and every node: the scenario keys, a ``ros:`` section
+(:class:`RosParams`), both read by the one loader :func:`snpd.experiments.config.load`, and an
+optional ``vision:`` mapping for the localizer (the keys of ``snpd locate --config``; validated by
+:func:`snpd.ros.vision_plugins.check_vision`, which imports the image libraries only when the
+section is present). The scenario's own top-level ``camera:`` is the measurement model's (rate,
+latency, noise), hence the separate section. Every node declares each scalar or flat-list leaf of
+both as a ROS parameter with a dotted name (``controller.limits.v_max``, ``ros.stale_limit``), so any of them can be
 overridden with ``--ros-args -p name:=value``; nested lists (``P0``, ``Q``, several followers'
 ``follower_initial``) are set in the file only.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from snpd.experiments.config import ConfigError, merge, read_config_file, scenario_from_dict, scenario_to_dict
+from snpd.checks import choice, nonnegative, positive
+from snpd.errors import ParameterError
+from snpd.experiments.config import ConfigError, load, merge, read_config_file, scenario_from_dict, scenario_to_dict, to_plain
 from snpd.experiments.scenario import Scenario
 
 __all__ = [
@@ -48,7 +48,7 @@ class RosParams:
       multi-robot convention); follower ``j`` uses ``follower_initial[j]`` and ``controller.reference[j]``.
     * ``cmd_vel_type`` ``TwistStamped``: what TurtleBot3 takes on Jazzy; ``Twist`` for Humble (a wrong
       type is silently ignored by the robot).
-    * ``stale_limit`` 0.5 s (the issue): the controller commands zero when its newest pose is older.
+    * ``stale_limit`` 0.5 s (chosen): the controller commands zero when its newest pose is older.
     * ``max_speed`` 1.0 m/s, ``jump_tolerance`` 0.05 m: chosen. A pose that moved further than
       ``max_speed * dt + jump_tolerance`` since the last accepted one is an impossible jump (the
       Waffle Pi's top speed is 0.26 m/s; the tolerance covers measurement noise and misdetections).
@@ -67,7 +67,7 @@ class RosParams:
     """
 
     leader: str = "tb3_0"
-    followers: tuple[str, ...] = ("tb3_1",)
+    followers: tuple[str, ...] | str = ("tb3_1",)
     cmd_vel_type: str = "TwistStamped"
     stale_limit: float = 0.5
     max_speed: float = 1.0
@@ -81,69 +81,48 @@ class RosParams:
     log_period: float = 1.0
     locator: str = "snpd.ros.vision_plugins:make_locate"
     renderer: str = "snpd.ros.vision_plugins:make_render"
-    record_exclude: tuple[str, ...] = ("/rosout", "/parameter_events")
+    record_exclude: tuple[str, ...] | str = ("/rosout", "/parameter_events")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "leader", _namespace("ros.leader", self.leader))
+        followers = (self.followers,) if isinstance(self.followers, str) else self.followers
+        if not isinstance(followers, (list, tuple)) or not followers:
+            raise ParameterError("ros.followers", self.followers, "must be a non-empty list of namespaces")
+        followers = tuple(_namespace(f"ros.followers[{i}]", x) for i, x in enumerate(followers))
+        if self.leader in followers:
+            raise ParameterError("ros.followers", list(followers), f"must not contain the leader {self.leader!r}")
+        if len(set(followers)) != len(followers):
+            raise ParameterError("ros.followers", list(followers), "must not repeat a namespace")
+        object.__setattr__(self, "followers", followers)
+        choice("ros.cmd_vel_type", self.cmd_vel_type, CMD_VEL_TYPES)
+        for key in ("stale_limit", "max_speed", "watchdog_rate", "physics_rate", "odom_rate", "leader_rate", "log_period"):
+            object.__setattr__(self, key, positive(f"ros.{key}", getattr(self, key)))
+        for key in ("jump_tolerance", "max_future", "pair_tolerance"):
+            object.__setattr__(self, key, nonnegative(f"ros.{key}", getattr(self, key)))
+        for key in ("locator", "renderer"):
+            v = getattr(self, key)
+            if not isinstance(v, str) or (v and ":" not in v):
+                raise ParameterError(f"ros.{key}", v, "must be 'package.module:function' or empty")
+        exclude = ((self.record_exclude,) if self.record_exclude else ()) if isinstance(self.record_exclude, str) \
+            else self.record_exclude
+        if not isinstance(exclude, (list, tuple)) or not all(isinstance(x, str) for x in exclude):
+            raise ParameterError("ros.record_exclude", self.record_exclude, "must be a list of topic names")
+        object.__setattr__(self, "record_exclude", tuple(exclude))
 
     @property
     def robots(self) -> tuple[str, ...]:
         return (self.leader, *self.followers)
 
 
-def _number(name: str, v: Any, minimum: float, strict: bool = True) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(name, v, "must be a number")
-    f = float(v)
-    if not math.isfinite(f) or (f <= minimum if strict else f < minimum):
-        raise ConfigError(name, v, f"must be a finite number {'>' if strict else '>='} {minimum:g}")
-    return f
-
-
 def _namespace(name: str, v: Any) -> str:
     if not isinstance(v, str) or not _NAME.match(v.strip("/")):
-        raise ConfigError(name, v, "must be a ROS name: a letter, then letters, digits or '_' (e.g. tb3_1)")
+        raise ParameterError(name, v, "must be a ROS name: a letter, then letters, digits or '_' (e.g. tb3_1)")
     return v.strip("/")
 
 
 def ros_params_from_dict(data: dict[str, Any] | None) -> RosParams:
-    """Validate the ``ros:`` mapping (defaults for missing keys). Raises :class:`ConfigError` naming the key."""
-    data = dict(data or {})
-    names = [f.name for f in dataclasses.fields(RosParams)]
-    out: dict[str, Any] = {}
-    for key, v in data.items():
-        path = f"ros.{key}"
-        if key not in names:
-            raise ConfigError(path, v, f"unknown key; known keys: {', '.join(names)}")
-        if key == "leader":
-            out[key] = _namespace(path, v)
-        elif key == "followers":
-            if isinstance(v, str):
-                v = [v]
-            if not isinstance(v, (list, tuple)) or not v:
-                raise ConfigError(path, v, "must be a non-empty list of namespaces")
-            out[key] = tuple(_namespace(f"{path}[{i}]", x) for i, x in enumerate(v))
-        elif key == "cmd_vel_type":
-            if v not in CMD_VEL_TYPES:
-                raise ConfigError(path, v, f"must be one of {', '.join(CMD_VEL_TYPES)} (TwistStamped on Jazzy, Twist on Humble)")
-            out[key] = v
-        elif key in ("stale_limit", "max_speed", "watchdog_rate", "physics_rate", "odom_rate", "leader_rate", "log_period"):
-            out[key] = _number(path, v, 0.0)
-        elif key in ("jump_tolerance", "max_future", "pair_tolerance"):
-            out[key] = _number(path, v, 0.0, strict=False)
-        elif key in ("locator", "renderer"):
-            if not isinstance(v, str) or (v and ":" not in v):
-                raise ConfigError(path, v, "must be 'package.module:function' or empty")
-            out[key] = v
-        elif key == "record_exclude":
-            if isinstance(v, str):
-                v = [v] if v else []
-            if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
-                raise ConfigError(path, v, "must be a list of topic names")
-            out[key] = tuple(v)
-    p = RosParams(**out)
-    if p.leader in p.followers:
-        raise ConfigError("ros.followers", list(p.followers), f"must not contain the leader {p.leader!r}")
-    if len(set(p.followers)) != len(p.followers):
-        raise ConfigError("ros.followers", list(p.followers), "must not repeat a namespace")
-    return p
+    """The ``ros:`` mapping (defaults for missing keys), validated. Raises :class:`ConfigError` naming the key."""
+    return load(RosParams, data or {}, "ros")
 
 
 @dataclass(frozen=True)
@@ -239,8 +218,7 @@ def load_settings(path: str | Path | None, overrides: dict[str, Any] | None = No
 def resolved_dict(s: Settings) -> dict[str, Any]:
     """The fully resolved configuration (scenario defaults filled in, plus the ``ros`` section)."""
     out = scenario_to_dict(s.scenario)
-    ros = {f.name: getattr(s.ros, f.name) for f in dataclasses.fields(RosParams)}
-    out["ros"] = {k: list(v) if isinstance(v, tuple) else v for k, v in ros.items()}
+    out["ros"] = to_plain(s.ros)
     if s.vision is not None:
         out["vision"] = s.vision
     return out

@@ -4,7 +4,7 @@
 Imported only when needed (the localizer, the twin in render mode, and settings validation of a
 ``vision:`` section), so the rest of :mod:`snpd.ros` runs without OpenCV and AprilTag.
 
-``vision:`` section (the keys of ``snpd locate --config``, issue 3, plus ``calibration_frames``)::
+``vision:`` section (the keys of ``snpd locate --config``, :class:`snpd.vision.settings.VisionSettings`)::
 
     vision:
       camera: {fx, fy, cx, cy, width, height, distortion, world_from_camera}   # or {camera_info: FILE}
@@ -26,8 +26,8 @@ Imported only when needed (the localizer, the twin in render mode, and settings 
   (leader, followers...) carries tag i with the default size and mount (as the twin renders them).
 
 Without a ``vision:`` section the localizer works only with ``camera_kind: render`` and then sees
-the twin's camera exactly as ``snpd reproduce --camera render`` does (``RENDER_DEFAULTS`` of
-:mod:`snpd.experiments`, the scenario's ``render:`` options): camera-to-world calibrated from 30
+the twin's camera exactly as ``snpd reproduce --camera render`` does (the scenario's ``render:``
+section, :class:`snpd.experiments.scenario.RenderSection`): camera-to-world calibrated from 30
 rendered frames of the empty floor with its reference tag (``render.world_from_camera: calibrate``,
 the default; ``true`` or a 4x4 matrix as there), detector and checks from ``render:``.
 """
@@ -39,20 +39,20 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from snpd.experiments.config import ConfigError
+from snpd.experiments.config import ConfigError, load, to_plain
 from snpd.errors import ParameterError
 from snpd.ros.images import Intrinsics, intrinsics_from_fields
 from snpd.sim.render import OverheadRenderer, RenderOptions
 from snpd.vision import (
     CameraModel, Localizer, RobotTag, TagDetector, calibrate_world_from_camera,
 )
-from snpd.vision.settings import VisionConfig
+from snpd.vision.settings import VisionConfig, VisionSettings
 
 __all__ = ["VISION_KEYS", "vision_mapping", "check_vision", "make_locate", "make_render", "Locate", "render_options"]
 
-VISION_KEYS = ("camera", "reference_tag", "tag_family", "robots", "detector", "checks", "calibration_frames")
+VISION_KEYS = tuple(f.name for f in dataclasses.fields(VisionSettings))
 _INTRINSIC_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "distortion", "camera_info")
-DEFAULT_CALIBRATION_FRAMES = 30
+DEFAULT_CALIBRATION_FRAMES = VisionSettings.calibration_frames
 
 
 def _vision_error(exc: ParameterError) -> ConfigError:
@@ -67,17 +67,13 @@ def render_options(scenario: Any) -> RenderOptions:
     """The rendered camera of the scenario's ``render:`` options, placed as ``snpd reproduce --camera
     render`` places it (:func:`snpd.sim.render.make_rendered_camera`): camera over ``center`` at
     ``camera_height``, the floor reference tag moved with the centre; robot i carries tag i."""
-    r = dict(scenario.render)
+    r = scenario.render
     opts = RenderOptions()
-    if r.get("center") is not None:
-        c = (float(r["center"][0]), float(r["center"][1]))
-        ref = opts.reference_tag
-        if ref is not None:
-            ref = (ref[0], ref[1], (ref[2][0] + c[0], ref[2][1] + c[1], ref[2][2]))
-        opts = dataclasses.replace(opts, center=c, reference_tag=ref)
-    if r.get("camera_height") is not None:
-        opts = dataclasses.replace(opts, camera_height=float(r["camera_height"]))
-    return opts
+    c = r.center
+    ref = opts.reference_tag
+    if ref is not None:
+        ref = (ref[0], ref[1], (ref[2][0] + c[0], ref[2][1] + c[1], ref[2][2]))
+    return dataclasses.replace(opts, center=c, reference_tag=ref, camera_height=r.camera_height)
 
 
 def _intrinsics(camera: CameraModel) -> Intrinsics:
@@ -98,7 +94,7 @@ def make_render(scenario: Any, robots: Sequence[str]) -> tuple[Callable[..., np.
         renderer = OverheadRenderer(len(robots), opts, rng)
     except ParameterError as exc:
         raise ConfigError(exc.name if exc.name.startswith("render") else f"render.{exc.name}", exc.value, exc.reason) from exc
-    loss = float(dict(scenario.render).get("frame_loss", 0.0))
+    loss = scenario.render.frame_loss
 
     def render(poses: Any, velocities: Any = None) -> np.ndarray | None:
         if loss > 0 and rng.random() < loss:
@@ -112,30 +108,19 @@ def make_render(scenario: Any, robots: Sequence[str]) -> tuple[Callable[..., np.
 # --- the vision section ----------------------------------------------------------------------------
 
 
-def _checks_mapping(checks: Any) -> dict[str, Any]:
-    if checks is None:
-        return {}
-    if dataclasses.is_dataclass(checks):
-        return dataclasses.asdict(checks)
-    return dict(checks)
-
-
 def _render_vision(scenario: Any, robots: Sequence[str]) -> dict[str, Any]:
-    r = dict(scenario.render)
+    r = scenario.render
     opts = render_options(scenario)
     v: dict[str, Any] = {"robots": {n: {"tag_id": i} for i, n in enumerate(robots)},
-                         "detector": dict(r.get("detector") or {}), "checks": _checks_mapping(r.get("checks"))}
-    wtc = r.get("world_from_camera", "calibrate")
-    if isinstance(wtc, str) and wtc == "true":
+                         "detector": to_plain(r.detector), "checks": to_plain(r.checks)}
+    if r.world_from_camera == "true":
         v["camera"] = {"world_from_camera": OverheadRenderer(len(robots), opts).world_from_camera.tolist()}
-    elif isinstance(wtc, str) and wtc == "calibrate":
+    elif r.world_from_camera == "calibrate":
         rid, rsize, rpose = opts.reference_tag
         v["reference_tag"] = {"id": rid, "size": rsize, "pose": list(rpose)}
-        v["_simulated_calibration"] = int(r.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES))
-    elif isinstance(wtc, str):
-        raise ConfigError("render.world_from_camera", wtc, "must be 'calibrate', 'true' or a 4x4 matrix")
-    else:
-        v["camera"] = {"world_from_camera": wtc}
+        v["_simulated_calibration"] = r.calibration_frames
+    else:  # a 4x4 matrix (RenderSection validated it)
+        v["camera"] = {"world_from_camera": to_plain(r.world_from_camera)}
     return v
 
 
@@ -150,7 +135,7 @@ def vision_mapping(scenario: Any, robots: Sequence[str], vision: Mapping[str, An
     if not isinstance(vision, Mapping):
         raise ConfigError("vision", vision, "must be a mapping (the keys of 'snpd locate --config')")
     v = dict(vision)
-    for k in v:
+    for k in v:  # before the robots are filled in: a misspelt key must not look like a missing one
         if k not in VISION_KEYS:
             raise ConfigError(f"vision.{k}", v[k], f"unknown key; known keys: {', '.join(VISION_KEYS)}")
     if v.get("robots") is None:
@@ -162,9 +147,6 @@ def vision_mapping(scenario: Any, robots: Sequence[str], vision: Mapping[str, An
         for n in robots:
             if n not in v["robots"]:
                 raise ConfigError(f"vision.robots.{n}", None, "is missing: every robot of ros.leader/ros.followers needs a tag")
-    cf = v.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES)
-    if isinstance(cf, bool) or not isinstance(cf, int) or cf < 1:
-        raise ConfigError("vision.calibration_frames", cf, "must be an integer >= 1")
     return v
 
 
@@ -174,14 +156,14 @@ def _has_intrinsics(v: Mapping[str, Any]) -> bool:
 
 
 def _config(v: Mapping[str, Any], camera: CameraModel | None, base_dir: Any = None) -> VisionConfig:
-    m = {k: v[k] for k in ("camera", "reference_tag", "tag_family", "robots", "detector", "checks") if k in v}
+    m = {k: x for k, x in v.items() if k != "_simulated_calibration"}
     if camera is not None:  # intrinsics from camera_info (or a placeholder to validate the rest)
         cam = dict(m.get("camera") or {})
         cam.update(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy, width=camera.width, height=camera.height,
                    distortion=list(camera.distortion))
         m["camera"] = cam
     try:
-        cfg = VisionConfig.from_mapping(m, base_dir=base_dir)
+        cfg = VisionConfig.from_settings(load(VisionSettings, m, "vision"), base_dir=base_dir)
         cfg.make_detector()  # validates the detector options
     except ParameterError as exc:
         raise _vision_error(exc) from exc

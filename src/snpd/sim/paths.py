@@ -3,6 +3,10 @@
 A path is what a leader driver publishes on the leader's ``cmd_vel``: open loop, a function of time.
 The same objects drive the simulated leader and the ROS ``leader_driver``; the commanded velocity
 is also the controller's feedforward.
+
+The path kinds of the config (``path: {kind: circle, ...}``) are these frozen classes, each with its
+``kind``: :class:`Circle`, :class:`FigureEight`, :class:`Straight`, :class:`Waypoints` and
+:class:`CsvPath` (a recorded profile, read by :func:`make_path` when the run is built).
 """
 
 from __future__ import annotations
@@ -11,13 +15,16 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import Any, Protocol, Sequence
+from typing import Any, ClassVar, Protocol, Sequence, Union
 
 import numpy as np
 
+from snpd.checks import number, pair, pose, positive
 from snpd.errors import ParameterError
 
-__all__ = ["LeaderPath", "Circle", "FigureEight", "Straight", "Waypoints", "VelocityProfile", "make_path", "PATH_KINDS"]
+__all__ = [
+    "LeaderPath", "Circle", "FigureEight", "Straight", "Waypoints", "CsvPath", "PathSpec", "VelocityProfile", "make_path",
+]
 
 
 class LeaderPath(Protocol):
@@ -26,36 +33,21 @@ class LeaderPath(Protocol):
     def command(self, t: Any) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def _pos(name: str, value: Any) -> float:
-    try:
-        f = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number") from exc
-    if not math.isfinite(f) or f <= 0:
-        raise ParameterError(name, value, "must be a finite number > 0")
-    return f
-
-
-def _pose(name: str, value: Any) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ParameterError(name, value, "must be three finite numbers (x, y, theta)")
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
-
-
 @dataclass(frozen=True)
 class Circle:
     """Constant speed on a circle; ``radius`` > 0 turns left, a negative radius turns right."""
 
+    kind: ClassVar[str] = "circle"
     radius: float = 0.6
     speed: float = 0.1
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.radius) and self.radius != 0):
+        object.__setattr__(self, "radius", number("path.radius", self.radius, "must be finite and non-zero"))
+        if self.radius == 0:
             raise ParameterError("path.radius", self.radius, "must be finite and non-zero")
-        _pos("path.speed", self.speed)
-        object.__setattr__(self, "initial_pose", _pose("path.initial_pose", self.initial_pose))
+        object.__setattr__(self, "speed", positive("path.speed", self.speed))
+        object.__setattr__(self, "initial_pose", pose("path.initial_pose", self.initial_pose))
 
     def command(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
@@ -64,12 +56,13 @@ class Circle:
 
 @dataclass(frozen=True)
 class Straight:
+    kind: ClassVar[str] = "straight"
     speed: float = 0.1
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _pos("path.speed", self.speed)
-        object.__setattr__(self, "initial_pose", _pose("path.initial_pose", self.initial_pose))
+        object.__setattr__(self, "speed", positive("path.speed", self.speed))
+        object.__setattr__(self, "initial_pose", pose("path.initial_pose", self.initial_pose))
 
     def command(self, t: Any) -> tuple[np.ndarray, np.ndarray]:
         t = np.asarray(t, dtype=float)
@@ -84,13 +77,15 @@ class FigureEight:
     ``initial_pose`` (the curve's start, heading 45 degrees, offset by ``center``) traces it.
     """
 
+    kind: ClassVar[str] = "figure_eight"
     size: float = 0.8
     period: float = 40.0
     center: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _pos("path.size", self.size)
-        _pos("path.period", self.period)
+        object.__setattr__(self, "size", positive("path.size", self.size))
+        object.__setattr__(self, "period", positive("path.period", self.period))
+        object.__setattr__(self, "center", pair("path.center", self.center, "must be two finite numbers (x, y)"))
 
     @property
     def initial_pose(self) -> tuple[float, float, float]:
@@ -123,7 +118,7 @@ class VelocityProfile:
         if np.any(np.diff(t) <= 0):
             i = int(np.argmax(np.diff(t) <= 0)) + 1
             raise ParameterError(f"path.profile.t[{i}]", float(t[i]), "times must be strictly increasing")
-        object.__setattr__(self, "initial_pose", _pose("path.initial_pose", self.initial_pose))
+        object.__setattr__(self, "initial_pose", pose("path.initial_pose", self.initial_pose))
 
     @classmethod
     def from_csv(cls, path: str | FsPath, initial_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> "VelocityProfile":
@@ -164,18 +159,23 @@ class Waypoints:
     Open loop (the schedule is computed from an ideal robot), so it is a velocity profile too.
     """
 
+    kind: ClassVar[str] = "waypoints"
     points: tuple[tuple[float, float], ...]
     speed: float = 0.1
     turn_rate: float = 0.5
     initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        pts = np.asarray(self.points, dtype=float)
+        try:
+            pts = np.asarray(self.points, dtype=float)
+        except (TypeError, ValueError):
+            pts = np.zeros((0, 0))
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 1 or not np.all(np.isfinite(pts)):
             raise ParameterError("path.points", self.points, "must be a non-empty list of finite (x, y) pairs")
-        _pos("path.speed", self.speed)
-        _pos("path.turn_rate", self.turn_rate)
-        object.__setattr__(self, "initial_pose", _pose("path.initial_pose", self.initial_pose))
+        object.__setattr__(self, "points", tuple((float(x), float(y)) for x, y in pts))
+        object.__setattr__(self, "speed", positive("path.speed", self.speed))
+        object.__setattr__(self, "turn_rate", positive("path.turn_rate", self.turn_rate))
+        object.__setattr__(self, "initial_pose", pose("path.initial_pose", self.initial_pose))
         object.__setattr__(self, "_profile", self._schedule(pts))
 
     def _schedule(self, pts: np.ndarray) -> VelocityProfile:
@@ -200,38 +200,36 @@ class Waypoints:
         return self._profile.command(t)  # type: ignore[attr-defined]
 
 
-PATH_KINDS = {"circle": Circle, "figure_eight": FigureEight, "straight": Straight, "waypoints": Waypoints}
+@dataclass(frozen=True)
+class CsvPath:
+    """A recorded ``(t, v, omega)`` profile in a CSV file (see :meth:`VelocityProfile.from_csv`).
+
+    ``file`` stays as written, relative to the config file; :func:`make_path` reads it when the run
+    is built."""
+
+    kind: ClassVar[str] = "csv"
+    file: str
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.file, (str, FsPath)) or not str(self.file):
+            raise ParameterError("path.file", self.file, "must be the name of a CSV file")
+        object.__setattr__(self, "file", str(self.file))
+        object.__setattr__(self, "initial_pose", pose("path.initial_pose", self.initial_pose))
 
 
-def make_path(spec: dict[str, Any], base_dir: str | FsPath | None = None) -> LeaderPath:
-    """Build a path from a config mapping ``{"kind": ..., **parameters}``.
+# the ``path:`` of a config: one class per kind, chosen by its ``kind`` key
+PathSpec = Union[Circle, FigureEight, Straight, Waypoints, CsvPath]
 
-    ``kind`` is one of ``circle``, ``figure_eight``, ``straight``, ``waypoints`` or ``csv``
-    (``file`` relative to ``base_dir``, optional ``initial_pose``).
-    """
-    spec = dict(spec)
-    kind = spec.pop("kind", None)
-    if kind == "csv":
-        file = spec.pop("file", None)
-        if file is None:
-            raise ParameterError("path.file", None, "a csv path needs 'file'")
-        fpath = FsPath(file)
+
+def make_path(spec: PathSpec | LeaderPath, base_dir: str | FsPath | None = None) -> LeaderPath:
+    """The leader path of a path specification: the path kinds are leader paths themselves; a
+    :class:`CsvPath` is read here, its ``file`` relative to ``base_dir`` (the config file's folder)."""
+    if isinstance(spec, CsvPath):
+        fpath = FsPath(spec.file)
         if base_dir is not None and not fpath.is_absolute():
             fpath = FsPath(base_dir) / fpath
-        extra = set(spec) - {"initial_pose"}
-        if extra:
-            raise ParameterError(f"path.{sorted(extra)[0]}", spec[sorted(extra)[0]], "unknown parameter for path kind 'csv'")
-        return VelocityProfile.from_csv(fpath, spec.get("initial_pose", (0.0, 0.0, 0.0)))
-    if kind not in PATH_KINDS:
-        raise ParameterError("path.kind", kind, f"must be one of {sorted([*PATH_KINDS, 'csv'])}")
-    cls = PATH_KINDS[kind]
-    allowed = set(cls.__dataclass_fields__)
-    for key in spec:
-        if key not in allowed:
-            raise ParameterError(f"path.{key}", spec[key], f"unknown parameter for path kind {kind!r}; known: {sorted(allowed)}")
-    if "points" in spec:
-        spec["points"] = tuple(tuple(p) for p in spec["points"])
-    for key in ("initial_pose", "center"):
-        if key in spec:
-            spec[key] = tuple(spec[key])
-    return cls(**spec)
+        return VelocityProfile.from_csv(fpath, spec.initial_pose)
+    if not callable(getattr(spec, "command", None)):
+        raise ParameterError("path", spec, "must be a path (Circle, FigureEight, Straight, Waypoints, CsvPath)")
+    return spec

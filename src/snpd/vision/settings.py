@@ -1,6 +1,8 @@
-"""The vision part of the project config (YAML), validated with messages that name key and value.
+"""The vision part of the project config (YAML): typed, frozen sections, and the localizer's
+:class:`VisionConfig` built from them.
 
-Keys (issue 3)::
+Keys (``snpd locate --config`` reads them at the top level of the file, the ROS graph under
+``vision:``)::
 
     camera: {fx, fy, cx, cy, width, height, distortion, world_from_camera}   # or camera_info: FILE
     reference_tag: {id, size, pose: [x, y, theta]}     # needed when world_from_camera is absent
@@ -8,136 +10,186 @@ Keys (issue 3)::
     robots: {NAME: {tag_id, tag_size, mount: {x, y, yaw, height}}}
     detector: {backend, quad_decimate, quad_sigma, refine_edges, decode_sharpening, max_hamming, threads}
     checks: {min_decision_margin, max_hamming, max_tilt, scale_tolerance, max_speed, jump_margin, border_margin}
+    calibration_frames: 30                             # the ROS localizer's calibration at start
 
-Top-level keys other than these belong to other parts of the project and are ignored here; unknown
-keys inside these sections are errors. Angles (``theta``, ``yaw``, ``max_tilt``) are radians.
+:func:`snpd.experiments.config.load` builds :class:`VisionSettings` from the mapping (this package
+imports nothing above it); every class here validates itself. Angles (``theta``, ``yaw``,
+``max_tilt``) are radians.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
+from snpd.checks import choice, integer, nonnegative, number, pose, positive
 from snpd.errors import ParameterError
 from snpd.vision.camera import CameraModel, check_transform
-from snpd.vision.calibrate import reference_tag_matrix
+from snpd.vision.detect import BACKENDS
 from snpd.vision.localize import Checks, RobotTag, TagMount
 
-__all__ = ["VisionConfig", "ReferenceTag", "load_vision_config"]
-
-_DETECTOR_KEYS = ("backend", "quad_decimate", "quad_sigma", "refine_edges", "decode_sharpening", "max_hamming", "threads")
+__all__ = ["DetectorSettings", "CameraSection", "ReferenceTag", "RobotSection", "VisionSettings", "VisionConfig"]
 
 
-def _mapping(name: str, value: Any) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ParameterError(name, value, "must be a mapping")
-    return value
+@dataclass(frozen=True)
+class DetectorSettings:
+    """Options of :class:`snpd.vision.detect.TagDetector` (its defaults and their sources are there)."""
+
+    backend: str = "apriltag"
+    quad_decimate: float = 2.0
+    quad_sigma: float = 0.0
+    refine_edges: bool = True
+    decode_sharpening: float = 0.25
+    max_hamming: int = 1
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        # checked here too, so a config is rejected before any detector (and its library) is made
+        choice("detector.backend", self.backend, BACKENDS)
+        object.__setattr__(self, "quad_decimate", number("detector.quad_decimate", self.quad_decimate, "must be a finite number >= 1"))
+        if self.quad_decimate < 1:
+            raise ParameterError("detector.quad_decimate", self.quad_decimate, "must be a finite number >= 1")
+        for key in ("quad_sigma", "decode_sharpening"):
+            object.__setattr__(self, key, nonnegative(f"detector.{key}", getattr(self, key)))
+        if not isinstance(self.refine_edges, (bool, np.bool_)):
+            raise ParameterError("detector.refine_edges", self.refine_edges, "must be true or false")
+        max_hamming = integer("detector.max_hamming", self.max_hamming, 0, "must be an integer in [0, 3]")
+        if max_hamming > 3:
+            raise ParameterError("detector.max_hamming", self.max_hamming, "must be an integer in [0, 3]")
+        integer("detector.threads", self.threads, 1)
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`~snpd.vision.detect.TagDetector`."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def _only(name: str, value: Mapping[str, Any], allowed: tuple[str, ...]) -> None:
-    for k in value:
-        if k not in allowed:
-            raise ParameterError(f"{name}.{k}", value[k], f"unknown key (expected one of {list(allowed)})")
+_INTRINSICS = ("fx", "fy", "cx", "cy", "width", "height", "distortion")
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    """``camera:``: intrinsics (absent keys take :class:`~snpd.vision.camera.CameraModel`'s defaults,
+    ``fy`` defaults to ``fx``) or ``camera_info`` (a ROS camera_calibration YAML, relative to the
+    config file), and the camera's pose ``world_from_camera`` (4x4) if known."""
+
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    width: int | None = None
+    height: int | None = None
+    distortion: tuple[float, ...] | None = None
+    world_from_camera: tuple[tuple[float, ...], ...] | None = None
+    camera_info: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.world_from_camera is not None:
+            T = check_transform("camera.world_from_camera", self.world_from_camera)
+            object.__setattr__(self, "world_from_camera", tuple(tuple(float(v) for v in row) for row in T))
+        if self.camera_info is None:
+            self.model()  # validates the intrinsics; a camera_info file is read when the config is used
+
+    @property
+    def has_intrinsics(self) -> bool:
+        """Whether the section gives intrinsics (else they come from elsewhere, e.g. a camera_info topic)."""
+        return self.camera_info is not None or any(getattr(self, k) is not None for k in _INTRINSICS)
+
+    def model(self, base_dir: str | Path | None = None) -> CameraModel:
+        given: dict[str, Any] = {k: getattr(self, k) for k in _INTRINSICS if getattr(self, k) is not None}
+        if self.camera_info is not None:
+            p = Path(self.camera_info)
+            given = {"camera_info": str(p if p.is_absolute() or base_dir is None else Path(base_dir) / p)}
+        return CameraModel.from_config(given, prefix="camera")
 
 
 @dataclass(frozen=True)
 class ReferenceTag:
-    tag_id: int
+    """The floor reference tag: its ``id``, ``size`` (edge of the black square, m) and planar ``pose``."""
+
+    id: int
     size: float
     pose: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "id", integer("reference_tag.id", self.id, 0))
+        object.__setattr__(self, "size", positive("reference_tag.size", self.size,
+                                                  "must be a number > 0 (edge of the black square, m)"))
+        object.__setattr__(self, "pose", pose("reference_tag.pose", self.pose, "must be three finite numbers [x, y, theta]"))
+
+    @property
+    def tag_id(self) -> int:
+        return self.id
+
+
+@dataclass(frozen=True)
+class RobotSection:
+    """One robot of ``robots:``: its tag's id, size (edge of the black square, m; the default is
+    :class:`~snpd.vision.localize.RobotTag`'s) and mount."""
+
+    tag_id: int
+    tag_size: float = RobotTag.__dataclass_fields__["tag_size"].default
+    mount: TagMount = field(default_factory=TagMount)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tag_id", integer("tag_id", self.tag_id, 0))
+        object.__setattr__(self, "tag_size", positive("tag_size", self.tag_size))
+
+
+@dataclass(frozen=True)
+class VisionSettings:
+    """The vision section (see the module docstring). ``calibration_frames``: images averaged when
+    the ROS localizer calibrates ``world_from_camera`` at start (chosen 30 = 1 s at 30 Hz)."""
+
+    camera: CameraSection = field(default_factory=CameraSection)
+    reference_tag: ReferenceTag | None = None
+    tag_family: str = "tag36h11"
+    robots: dict[str, RobotSection] = field(default_factory=dict)
+    detector: DetectorSettings = field(default_factory=DetectorSettings)
+    checks: Checks = field(default_factory=Checks)
+    calibration_frames: int = 30
+
+    def __post_init__(self) -> None:
+        if self.camera.world_from_camera is None and self.reference_tag is None:
+            raise ParameterError("camera.world_from_camera", None, "is required unless reference_tag is given")
+        if not isinstance(self.tag_family, str) or not self.tag_family:
+            raise ParameterError("tag_family", self.tag_family, "must be a tag family name such as 'tag36h11'")
+        if not self.robots:
+            raise ParameterError("robots", self.robots, "must name at least one robot")
+        ids = [r.tag_id for r in self.robots.values()]
+        for name, r in self.robots.items():
+            if ids.count(r.tag_id) > 1:
+                raise ParameterError(f"robots.{name}.tag_id", r.tag_id, "is used by more than one robot")
+            if self.reference_tag is not None and r.tag_id == self.reference_tag.id:
+                raise ParameterError(f"robots.{name}.tag_id", r.tag_id, "is the reference tag's id")
+        integer("calibration_frames", self.calibration_frames, 1)
 
 
 @dataclass(frozen=True)
 class VisionConfig:
+    """What the localizer uses: the camera model, the robots' tags, the camera pose (or the
+    reference tag to calibrate it from), the detector and the checks."""
+
     camera: CameraModel
     robots: tuple[RobotTag, ...]
     world_from_camera: np.ndarray | None = None
     reference_tag: ReferenceTag | None = None
     tag_family: str = "tag36h11"
-    detector: dict[str, Any] = field(default_factory=dict)
+    detector: DetectorSettings = field(default_factory=DetectorSettings)
     checks: Checks = field(default_factory=Checks)
 
     @classmethod
-    def from_mapping(cls, cfg: Any, base_dir: Path | None = None) -> "VisionConfig":
-        cfg = _mapping("config", cfg)
-        cam_cfg = dict(_mapping("camera", cfg.get("camera", {})))
-        if "camera_info" in cam_cfg and isinstance(cam_cfg["camera_info"], str) and base_dir is not None:
-            p = Path(cam_cfg["camera_info"])
-            cam_cfg["camera_info"] = str(p if p.is_absolute() else base_dir / p)
-        camera = CameraModel.from_config(cam_cfg)
-        wTc = None
-        if cam_cfg.get("world_from_camera") is not None:
-            wTc = check_transform("camera.world_from_camera", cam_cfg["world_from_camera"])
-        ref = None
-        if cfg.get("reference_tag") is not None:
-            r = _mapping("reference_tag", cfg["reference_tag"])
-            _only("reference_tag", r, ("id", "size", "pose"))
-            for k in ("id", "size", "pose"):
-                if k not in r:
-                    raise ParameterError(f"reference_tag.{k}", None, "is required")
-            rid = r["id"]
-            if isinstance(rid, bool) or not isinstance(rid, int) or rid < 0:
-                raise ParameterError("reference_tag.id", rid, "must be an integer >= 0")
-            size = r["size"]
-            if isinstance(size, bool) or not isinstance(size, (int, float)) or not np.isfinite(size) or size <= 0:
-                raise ParameterError("reference_tag.size", size, "must be a number > 0 (edge of the black square, m)")
-            try:
-                arr = np.asarray(r["pose"], dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise ParameterError("reference_tag.pose", r["pose"], "must be three finite numbers [x, y, theta]") from exc
-            reference_tag_matrix(arr)  # validates shape and finiteness
-            pose = (float(arr[0]), float(arr[1]), float(arr[2]))
-            ref = ReferenceTag(rid, float(size), pose)  # type: ignore[arg-type]
-        if wTc is None and ref is None:
-            raise ParameterError("camera.world_from_camera", None, "is required unless reference_tag is given")
-        family = cfg.get("tag_family", "tag36h11")
-        if family != "tag36h11" and not isinstance(family, str):
-            raise ParameterError("tag_family", family, "must be a tag family name such as 'tag36h11'")
-        robots_cfg = _mapping("robots", cfg.get("robots"))
-        if not robots_cfg:
-            raise ParameterError("robots", robots_cfg, "must name at least one robot")
-        robots = []
-        for name, rc in robots_cfg.items():
-            p = f"robots.{name}"
-            rc = _mapping(p, rc)
-            _only(p, rc, ("tag_id", "tag_size", "mount"))
-            if "tag_id" not in rc:
-                raise ParameterError(f"{p}.tag_id", None, "is required")
-            m = _mapping(f"{p}.mount", rc.get("mount", {}))
-            _only(f"{p}.mount", m, ("x", "y", "yaw", "height"))
-            mount = TagMount(**m, prefix=f"{p}.mount")
-            robots.append(RobotTag(str(name), rc["tag_id"], rc.get("tag_size", 0.10), mount))
-        ids = [r.tag_id for r in robots]
-        for r in robots:
-            if ids.count(r.tag_id) > 1:
-                raise ParameterError(f"robots.{r.name}.tag_id", r.tag_id, "is used by more than one robot")
-            if ref is not None and r.tag_id == ref.tag_id:
-                raise ParameterError(f"robots.{r.name}.tag_id", r.tag_id, "is the reference tag's id")
-        det = dict(_mapping("detector", cfg.get("detector", {})))
-        _only("detector", det, _DETECTOR_KEYS)
-        ch = _mapping("checks", cfg.get("checks", {}))
-        _only("checks", ch, tuple(Checks.__dataclass_fields__))
-        return cls(camera, tuple(robots), wTc, ref, family, det, Checks(**ch))
+    def from_settings(cls, s: VisionSettings, base_dir: str | Path | None = None) -> VisionConfig:
+        """``base_dir``: the config file's folder (``camera.camera_info`` is relative to it)."""
+        wTc = s.camera.world_from_camera
+        robots = tuple(RobotTag(name, r.tag_id, r.tag_size, replace(r.mount, prefix=f"robots.{name}.mount"))
+                       for name, r in s.robots.items())
+        return cls(s.camera.model(base_dir), robots, None if wTc is None else check_transform("camera.world_from_camera", wTc),
+                   s.reference_tag, s.tag_family, s.detector, s.checks)
 
     def make_detector(self):
         from snpd.vision.detect import TagDetector
 
-        return TagDetector(family=self.tag_family, **self.detector)
-
-
-def load_vision_config(path: str | Path) -> VisionConfig:
-    import yaml
-
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ParameterError("--config", str(path), f"cannot read file: {exc.strerror}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ParameterError("--config", str(path), f"not valid YAML: {exc}") from exc
-    return VisionConfig.from_mapping(data, base_dir=p.parent)
+        return TagDetector(family=self.tag_family, **self.detector.kwargs())
