@@ -94,6 +94,21 @@ def test_cli_bad_config_rejected_before_anything_runs(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("text, shown", [
+    ("formation: {shape: wedge, followers: 2}\nformation_switches:\n  - {time: 5, blend: -1, shape: column}\n",
+     "formation_switches[0].blend=-1.0"),
+    ("disturbances:\n  - {start: 1, duration: 1}\n  - {start: 2, duration: 1, slip: 2}\n", "disturbances[1].slip=2.0"),
+    ("render: {detector: {quad_decimate: 0.5}}\n", "render.detector.quad_decimate=0.5"),
+    ("metrics: {saturation_share: 7}\n", "metrics.saturation_share=7.0"),
+])
+def test_cli_bad_section_exits_2_with_the_key_path(tmp_path, capsys, text, shown):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    assert main(["reproduce", "--config", str(cfg), "--out", str(tmp_path / "never")]) == 2
+    assert shown in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
 def test_cli_missing_config_file(tmp_path, capsys):
     assert main(["reproduce", "--config", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")]) == 2
     assert "no such file" in capsys.readouterr().err

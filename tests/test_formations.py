@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from snpd.experiments.batch import simulate_group
-from snpd.experiments.config import ConfigError, scenario_from_dict
+from snpd.experiments.config import ConfigError, scenario_from_dict, scenario_to_dict
 from snpd.errors import ParameterError
-from snpd.experiments.build import follower_starts, formation_of, run_scenario
+from snpd.experiments.build import follower_starts, formation_of, run_scenario, schedule_of
 from snpd.experiments.metrics import summarize
 from snpd.control.shapes import Formation, ReferenceSchedule, preset, smoothstep
 
@@ -50,6 +50,30 @@ def test_bad_formation_config_is_named():
                             "formation_switches": [{"time": 5, "followers": [{"leader": 0, "reference": [-1, 0]},
                                                                               {"leader": 1, "reference": [-1, 0]}]}]})
     assert info.value.name == "formation_switches[0]"  # a switch may not change who follows whom
+
+
+@pytest.mark.parametrize("switch, name", [
+    ({"time": 5, "blend": -1, "shape": "line_abreast"}, "formation_switches[0].blend"),
+    ({"blend": 2, "shape": "line_abreast"}, "formation_switches[0].time"),
+    ({"time": 5, "shape": "line_abreast", "spacing": 0}, "formation_switches[0].spacing"),
+    ({"time": 5, "shape": "circle"}, "formation_switches[0].shape"),
+    ({"time": 5, "followers": [{"leader": 0, "reference": [-1, 0]}, {"leader": 0, "reference": [-1]}]},
+     "formation_switches[0].followers[1].reference"),
+])
+def test_bad_switches_name_the_key(switch, name):
+    with pytest.raises(ConfigError) as info:
+        scenario_from_dict({"formation": {"shape": "wedge", "followers": 2}, "formation_switches": [switch]})
+    assert info.value.name == name, str(info.value)
+
+
+def test_a_switch_keeps_the_follower_count_and_the_flat_form():
+    s = scenario_from_dict({"formation": {"shape": "wedge", "followers": 3},
+                            "formation_switches": [{"time": 4.0, "shape": "diamond", "spacing": 0.4}]})
+    sw = s.formation_switches[0]
+    assert (sw.time, sw.blend, sw.formation.followers) == (4.0, 2.0, 3)  # blend 2 s by default; the wedge's three
+    assert scenario_to_dict(s)["formation_switches"] == [
+        {"time": 4.0, "blend": 2.0, "shape": "diamond", "followers": 3, "spacing": 0.4, "chain": False}]
+    np.testing.assert_allclose(schedule_of(s).at(6.0), preset("diamond", 3, 0.4).references)
 
 
 def test_switch_moves_references_smoothly():

@@ -58,12 +58,27 @@ def test_random_points_are_seeded_and_in_range():
     ({"grid": {"controller.neuron.lam": [0.0, 1.5]}}, "controller.neuron.lam"),
     ({"grid": {"controller.neuron.lamda": [0.0]}}, "controller.neuron.lamda"),
     ({"seeds": 0}, "sweep.seeds"),
-    ({"random": {"n": 3, "params": {"controller.neuron.eta": {"normal": [0, 1]}}}}, "sweep.random.params.controller.neuron.eta"),
+    ({"random": {"n": 3, "params": {"controller.neuron.eta": {"normal": [0, 1]}}}}, "sweep.random.params.controller.neuron.eta.normal"),
+    ({"random": {"n": 3, "params": {"controller.neuron.eta": {"uniform": [0.3, 0.1]}}}},
+     "sweep.random.params.controller.neuron.eta.uniform"),
+    ({"random": {"params": {"controller.neuron.eta": {"uniform": [0.1, 0.3]}}}}, "sweep.random.n"),
+    ({"seeds": [0, -1]}, "sweep.seeds[1]"),
+    ({"random_seed": -2}, "sweep.random_seed"),
+    ({"base": 3}, "sweep.base"),
 ])
 def test_bad_sweeps_rejected_with_the_key(spec, name):
     with pytest.raises(ConfigError) as info:
         expand(load_sweep(spec))
     assert info.value.name == name
+
+
+def test_stored_sweep_is_the_spec_as_written(tmp_path):
+    """sweep.yaml (what --resume compares) keeps the file's form, and loads back to the same spec."""
+    written = {"base": {"duration": 3.0}, "grid": SMALL["grid"], "random": {"n": 2, "params": {
+        "controller.neuron.eta": {"uniform": [0.05, 0.3]}, "camera.latency_frames": {"choice": [1, 2]}}}, "seeds": [1, 5]}
+    spec = load_sweep(written)
+    assert spec.to_dict() == {**written, "random_seed": 0}
+    assert load_sweep(yaml.safe_load(yaml.safe_dump(spec.to_dict()))) == spec
 
 
 def test_results_match_direct_batch_runs(tmp_path):

@@ -8,7 +8,7 @@ import pytest
 from snpd.experiments.config import ConfigError
 from snpd.ros.images import BadInput, image_array, intrinsics_from_fields
 from snpd.ros.safety import PoseGate, RateLimitedLog, is_stale
-from snpd.ros.settings import flatten, ros_params_from_dict, settings_from_dict, unflatten
+from snpd.ros.settings import flatten, resolved_dict, ros_params_from_dict, settings_from_dict, unflatten
 
 
 def test_ros_section_defaults_and_rejections():
@@ -23,6 +23,40 @@ def test_ros_section_defaults_and_rejections():
         with pytest.raises(ConfigError) as e:
             ros_params_from_dict(bad)
         assert e.value.name == key
+
+
+def test_ros_section_types_and_forms():
+    assert ros_params_from_dict({"followers": "tb3_2"}).followers == ("tb3_2",)  # one follower may be written bare
+    assert ros_params_from_dict({"record_exclude": "/tf"}).record_exclude == ("/tf",)
+    for bad, key in [({"followers": ["tb3_1", 3]}, "ros.followers[1]"), ({"followers": []}, "ros.followers"),
+                     ({"followers": ["tb3_1", "tb3_1"]}, "ros.followers"), ({"max_future": -0.1}, "ros.max_future"),
+                     ({"record_exclude": [1]}, "ros.record_exclude[0]"), ({"physics_rate": "fast"}, "ros.physics_rate")]:
+        with pytest.raises(ConfigError) as e:
+            ros_params_from_dict(bad)
+        assert e.value.name == key, str(e.value)
+
+
+def test_vision_section_errors_name_the_full_key():
+    pytest.importorskip("cv2")
+    pytest.importorskip("apriltag")
+    w = [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 3], [0, 0, 0, 1]]
+    good = {"camera": {"world_from_camera": w}, "robots": {"tb3_0": {"tag_id": 0}, "tb3_1": {"tag_id": 1}}}
+    assert settings_from_dict({"vision": good}).vision == good
+    for edit, key in [({"robots": {"tb3_0": {"tag_id": 0}, "tb3_1": {"tag_id": 1, "tag_size": -1}}}, "vision.robots.tb3_1.tag_size"),
+                      ({"camera": {"fx": 0, "world_from_camera": w}}, "vision.camera.fx"),
+                      ({"calibration_frames": 0}, "vision.calibration_frames"),
+                      ({"detector": {"quad_decimate": 0.5}}, "vision.detector.quad_decimate"),
+                      ({"robots": {"tb3_0": {"tag_id": 0}}}, "vision.robots.tb3_1")]:
+        with pytest.raises(ConfigError) as e:
+            settings_from_dict({"vision": {**good, **edit}})
+        assert e.value.name == key, str(e.value)
+
+
+def test_resolved_config_round_trips():
+    s = settings_from_dict({"formation": {"shape": "wedge", "followers": 2}, "ros": {"followers": ["tb3_1", "tb3_2"]},
+                            "disturbances": [{"start": 1, "duration": 1}]})
+    again = settings_from_dict(resolved_dict(s))
+    assert again.scenario == s.scenario and again.ros == s.ros
 
 
 def test_settings_split_and_follower_count():

@@ -108,6 +108,10 @@ def test_calibrate(scene, capsys, tmp_path):
     (lambda c: c["robots"]["leader"].update(tagsize=0.1), "robots.leader.tagsize"),
     (lambda c: c.update(tag_family="tag99h99"), "tag_family"),
     (lambda c: c["camera"].pop("world_from_camera"), "camera.world_from_camera"),
+    (lambda c: c["robots"]["follower"].update(tag_size=-1), "robots.follower.tag_size=-1"),
+    (lambda c: c.update(reference_tag={"id": 20, "size": 0.3}), "reference_tag.pose=None: is required"),
+    (lambda c: c.update(detector={"quad_decimate": 0.5}), "detector.quad_decimate=0.5"),
+    (lambda c: c.update(checks={"max_hamming": 7}), "checks.max_hamming=7"),
 ])
 def test_bad_config_exit_2_and_names_the_key(scene, capsys, edit, key):
     import copy

@@ -10,13 +10,14 @@ loader checks types and keys and names the full key path of a bad value
 (``formation_switches[0].blend``, ``vision.robots.tb3_1.tag_size``). The rules:
 
 * a dataclass is a mapping of its fields; unknown keys are rejected with the known ones listed, a
-  field without a default is required. Fields outside equality (``compare=False``, e.g. the prefix
+  field without a default is required. A mapping overrides the value it replaces key by key (a
+  field's default, e.g. the render section's detector, keeps what the mapping does not give). Fields outside equality (``compare=False``, e.g. the prefix
   some classes put in their messages) are not keys.
 * a field with ``metadata={"inline": True}`` takes the keys its own class does not know (a formation
   switch is written ``{time, blend, shape, spacing}``, its formation inline).
 * a union of dataclasses picks its member by the ``kind`` key when the members carry a ``kind``
   class attribute (the path kinds), else the one member that knows every key given and has its
-  required keys.
+  required keys (or, failing that, the one whose required keys are given).
 * ``float``, ``int``, ``bool``, ``str`` are checked strictly (a bool is not a number); a tuple of
   numbers takes nested lists of finite numbers (the class checks the shape); other tuples, lists
   and ``dict[str, X]`` build their items; ``Any`` passes through.
@@ -54,6 +55,12 @@ __all__ = [
 
 class ConfigError(ParameterError):
     """A configuration value is invalid; ``name`` is the full key path (``controller.neuron.R``)."""
+
+
+class _UnknownKey(ConfigError):
+    def __init__(self, name: str, value: Any, known: list[str]) -> None:
+        super().__init__(name, value, f"unknown key; known keys: {', '.join(known)}")
+        self.known = known
 
 
 def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -132,16 +139,17 @@ def _describe(hint: Any) -> str:
             type(None): "empty (null)"}.get(hint, "a list")
 
 
-def _convert(path: str, hint: Any, v: Any) -> Any:
+def _convert(path: str, hint: Any, v: Any, base: Any = None) -> Any:
+    """``base``: the value a mapping ``v`` overrides key by key (the field's default), or None."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if hint is Any:
         return v
     if dataclasses.is_dataclass(hint):
         if isinstance(v, hint):
             return v
-        return _build(hint, v, path)
+        return _build(hint, v, path, base)
     if _is_union(hint):
-        return _union(path, hint, args, v)
+        return _union(path, hint, args, v, base)
     if _numeric(hint) and hint not in (float, int):  # tuples of numbers: the class checks the shape
         if not isinstance(v, (list, tuple, np.ndarray)):
             raise ConfigError(path, v, "must be a list of numbers")
@@ -190,7 +198,7 @@ def _convert(path: str, hint: Any, v: Any) -> Any:
     raise TypeError(f"snpd.experiments.config.load: no rule for the type {hint!r} (at {path or '<root>'})")
 
 
-def _union(path: str, hint: Any, args: tuple[Any, ...], v: Any) -> Any:
+def _union(path: str, hint: Any, args: tuple[Any, ...], v: Any, base: Any = None) -> Any:
     if v is None:
         if type(None) in args:
             return None
@@ -199,7 +207,7 @@ def _union(path: str, hint: Any, args: tuple[Any, ...], v: Any) -> Any:
     if classes and isinstance(v, tuple(classes)):
         return v
     if classes and isinstance(v, Mapping):
-        return _build(_choose(path, classes, v), v, path)
+        return _build(_choose(path, classes, v), v, path, base)
     if _numeric(hint):
         if isinstance(v, (list, tuple, np.ndarray)) and any(typing.get_origin(a) is tuple for a in args):
             return _numbers(path, v)
@@ -230,11 +238,15 @@ def _choose(path: str, classes: list[type], data: Mapping[str, Any]) -> type:
         if kind not in tags:
             raise ConfigError(f"{path}.kind" if path else "kind", kind, f"must be one of {', '.join(tags)}")
         return tags[kind]
+    if len(classes) == 1:
+        return classes[0]
     given = set(data)
-    fits = [c for c in classes
-            if given <= {f.name for f in _keys(c)} and {f.name for f in _keys(c) if _required(f)} <= given]
+    complete = [c for c in classes if {f.name for f in _keys(c) if _required(f)} <= given]
+    fits = [c for c in complete if given <= {f.name for f in _keys(c)}]
     if len(fits) == 1:
         return fits[0]
+    if len(complete) == 1:  # the one member the keys are meant for: it names the key it does not know
+        return complete[0]
     forms = " or ".join("{" + ", ".join(f.name for f in _keys(c)) + "}" for c in classes)
     raise ConfigError(path or "<root>", dict(data), f"must be {forms}")
 
@@ -251,11 +263,23 @@ def _full_name(path: str, names: set[str], name: str) -> str:
     return f"{path}.{name}"
 
 
-def _build(cls: type, data: Any, path: str) -> Any:
+def _default(f: dataclasses.Field) -> Any:
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None if f.default is dataclasses.MISSING else f.default
+
+
+def _build(cls: type, data: Any, path: str, base: Any = None) -> Any:
+    """``cls`` from the mapping ``data``; keys it does not give come from ``base`` (an instance of
+    ``cls``, e.g. the field's default: ``render: {detector: {quad_sigma: 0.4}}`` keeps the render
+    section's quad_decimate 1.5) or else from the class defaults."""
+    if not isinstance(base, cls):
+        base = None
     if not isinstance(data, Mapping):
         raise ConfigError(path or "<root>", data, f"must be a mapping of {cls.__name__} parameters")
     hints, keys = _hints(cls), _keys(cls)
     names = [f.name for f in keys]
+    fields_by_name = {f.name: f for f in keys}
     inline = next((f.name for f in keys if f.metadata.get("inline")), None)
     tag = _tag(cls)
     prefix = f"{path}." if path else ""
@@ -266,15 +290,23 @@ def _build(cls: type, data: Any, path: str) -> Any:
             if value != tag:
                 raise ConfigError(f"{prefix}kind", value, f"must be {tag!r} for {cls.__name__}")
         elif key in names and key != inline:
-            kwargs[key] = _convert(f"{prefix}{key}", hints[key], value)
+            own = None
+            if isinstance(value, Mapping):  # a mapping overrides the value it replaces key by key
+                own = getattr(base, key) if base is not None else _default(fields_by_name[key])
+            kwargs[key] = _convert(f"{prefix}{key}", hints[key], value, own)
         elif inline is not None:
             rest[key] = value
         else:
-            raise ConfigError(f"{prefix}{key}", value, f"unknown key; known keys: {', '.join(names)}")
+            raise _UnknownKey(f"{prefix}{key}", value, names)
     if inline is not None:
-        kwargs[inline] = _convert(path, hints[inline], rest)  # the inline keys sit at this level
+        try:
+            kwargs[inline] = _convert(path, hints[inline], rest)  # the inline keys sit at this level
+        except _UnknownKey as exc:  # known at this level: the class's own keys and the inline ones
+            raise _UnknownKey(exc.name, exc.value, [n for n in names if n != inline] + exc.known) from None
     for f in keys:
-        if f.name not in kwargs and _required(f):
+        if f.name not in kwargs and base is not None:
+            kwargs[f.name] = getattr(base, f.name)
+        elif f.name not in kwargs and _required(f):
             raise ConfigError(f"{prefix}{f.name}", None, "is required")
     try:
         return cls(**kwargs)

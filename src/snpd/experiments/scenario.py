@@ -141,9 +141,13 @@ class Scenario:
         positive("duration", self.duration, "must be a finite number of seconds > 0")
         integer("seed", self.seed, 0)
         choice("camera_kind", self.camera_kind, ("model", "render", "odometry"))
-        fi = number_array("follower_initial", self.follower_initial)
+        why = "must be a finite (x, y, theta) in the leader frame, or one per follower"
+        try:
+            fi = number_array("follower_initial", self.follower_initial)
+        except ParameterError:
+            raise ParameterError("follower_initial", self.follower_initial, why) from None
         if fi.ndim not in (1, 2) or fi.shape[-1:] != (3,):
-            raise ParameterError("follower_initial", self.follower_initial, "must be finite (x, y, theta) in the leader frame")
+            raise ParameterError("follower_initial", self.follower_initial, why)
         pair("initial_offset", self.initial_offset)
         if isinstance(self.formation, FormationPreset) and self.formation.followers is None:
             object.__setattr__(self, "formation", replace(self.formation, followers=1))
