@@ -168,8 +168,8 @@ def test_switches_and_formations_without_a_count_are_resolved():
 def test_the_helpers_read_the_typed_sections():
     s = scenario_from_dict({"formation": {"followers": [{"leader": 0, "reference": [-0.5, 0.2]},
                                                         {"leader": 1, "reference": [-0.5, 0.0]}]},
-                            "disturbances": [{"robot": 2, "wheel": "both", "start": 1, "duration": 2, "slip": 0.5},
-                                             {"robot": 2, "wheel": "left", "start": 2, "duration": 2, "slip": 0.8}]})
+                            "disturbances": [{"robot": 2, "wheel": "left", "start": 2, "duration": 2, "slip": 0.8},
+                                             {"robot": 2, "wheel": "both", "start": 1, "duration": 2, "slip": 0.5}]})
     assert formation_of(s).parents == (0, 1) and formation_of(s).references == ((-0.5, 0.2), (-0.5, 0.0))
     slip = slip_schedule(s.disturbances, 3)
     np.testing.assert_array_equal(slip(0.5), np.zeros((3, 2)))
