@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from snpd.experiments.config import scenario_from_dict  # noqa: E402
+from snpd.experiments.config import scenario_from_dict, to_plain  # noqa: E402
 from snpd.experiments.build import run_scenario  # noqa: E402
 
 
@@ -44,7 +44,7 @@ def main() -> None:
     s = scenario_from_dict({"camera_kind": "render", "duration": args.duration, "seed": args.seed})
     series = run_scenario(s)
     report = {"duration_s": args.duration, "frames": int(len(series["t"])),
-              "frames_valid_fraction": float(np.mean(series["valid"])), "render": s.render}
+              "frames_valid_fraction": float(np.mean(series["valid"])), "render": to_plain(s.render)}
     for name, e in pose_errors(series, s.camera.latency_frames).items():
         pos = np.hypot(e[:, 0], e[:, 1])
         yaw = np.degrees(np.abs(e[:, 2]))

@@ -108,6 +108,7 @@ def _is_union(hint: Any) -> bool:
     return typing.get_origin(hint) in (typing.Union, types.UnionType)
 
 
+@functools.cache
 def _numeric(hint: Any) -> bool:
     """Numbers, or tuples and unions of them (nested): what :func:`_numbers` takes."""
     if hint in (float, int):
@@ -141,13 +142,13 @@ def _describe(hint: Any) -> str:
 
 def _convert(path: str, hint: Any, v: Any, base: Any = None) -> Any:
     """``base``: the value a mapping ``v`` overrides key by key (the field's default), or None."""
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        if isinstance(v, hint):  # already built (and validated)
+            return v
+        return _build(hint, v, path, base)
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if hint is Any:
         return v
-    if dataclasses.is_dataclass(hint):
-        if isinstance(v, hint):
-            return v
-        return _build(hint, v, path, base)
     if _is_union(hint):
         return _union(path, hint, args, v, base)
     if _numeric(hint) and hint not in (float, int):  # tuples of numbers: the class checks the shape
