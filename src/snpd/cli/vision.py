@@ -8,6 +8,7 @@ not found), 2 bad configuration or arguments (nothing is processed).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -41,8 +42,6 @@ def read_image(path: str) -> np.ndarray:
 def load_vision_config(path: str | Path):
     """The :class:`~snpd.vision.settings.VisionConfig` of a ``--config`` file: its vision keys at the
     top level (other keys belong to other parts of the project and are ignored here)."""
-    import dataclasses
-
     from snpd.experiments.config import load, read_config_file
     from snpd.vision.settings import VisionConfig, VisionSettings
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import functools
 import typing
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
