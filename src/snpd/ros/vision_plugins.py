@@ -48,9 +48,8 @@ from snpd.vision import (
 )
 from snpd.vision.settings import VisionConfig, VisionSettings
 
-__all__ = ["VISION_KEYS", "vision_mapping", "check_vision", "make_locate", "make_render", "Locate", "render_options"]
+__all__ = ["vision_mapping", "check_vision", "make_locate", "make_render", "Locate", "render_options"]
 
-VISION_KEYS = tuple(f.name for f in dataclasses.fields(VisionSettings))
 _INTRINSIC_KEYS = ("fx", "fy", "cx", "cy", "width", "height", "distortion", "camera_info")
 DEFAULT_CALIBRATION_FRAMES = VisionSettings.calibration_frames
 
@@ -134,10 +133,7 @@ def vision_mapping(scenario: Any, robots: Sequence[str], vision: Mapping[str, An
         return _render_vision(scenario, robots)
     if not isinstance(vision, Mapping):
         raise ConfigError("vision", vision, "must be a mapping (the keys of 'snpd locate --config')")
-    v = dict(vision)
-    for k in v:  # before the robots are filled in: a misspelt key must not look like a missing one
-        if k not in VISION_KEYS:
-            raise ConfigError(f"vision.{k}", v[k], f"unknown key; known keys: {', '.join(VISION_KEYS)}")
+    v = dict(vision)  # its keys and values are checked when it is loaded (_config)
     if v.get("robots") is None:
         v["robots"] = {n: {"tag_id": i} for i, n in enumerate(robots)}
     elif isinstance(v["robots"], Mapping):
