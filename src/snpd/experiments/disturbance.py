@@ -18,7 +18,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 from snpd.experiments.build import run_scenario
-from snpd.experiments.config import dump_yaml
+from snpd.experiments.config import dump_yaml, to_plain
 from snpd.experiments.metrics import summarize
 from snpd.experiments.records import write_run
 from snpd.experiments.scenario import Scenario
@@ -64,7 +64,7 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
         scenario = replace(scenario, disturbances=(dict(DEFAULT_DISTURBANCE),))
     if scenario.camera_kind == "odometry":
         raise ParameterError("camera_kind", "odometry", "the camera variant needs 'model' or 'render'")
-    dist = scenario.disturbances[0]
+    dist = to_plain(scenario.disturbances[0])
     out = Path(out_dir)
     variants = {"camera": scenario, "odometry": replace(scenario, camera_kind="odometry")}
     runs, top = {}, {}
@@ -78,7 +78,7 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
     cam, odo = top["camera"]["disturbance"], top["odometry"]["disturbance"]
     ratio = odo["true_rms_after_m"] / cam["true_rms_after_m"] if cam["true_rms_after_m"] else None
     top["odometry_over_camera_true_rms_after"] = ratio
-    top["disturbances"] = list(scenario.disturbances)
+    top["disturbances"] = to_plain(scenario.disturbances)
     t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
     plot_disturbance(runs, int(dist.get("robot", 1)) - 1, dist.get("wheel", "right"), float(dist.get("slip", 1.0)),
                      (t0, t1), out / "disturbance.png", ratio)
