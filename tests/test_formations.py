@@ -8,7 +8,7 @@ from snpd.experiments.config import ConfigError, scenario_from_dict, scenario_to
 from snpd.errors import ParameterError
 from snpd.experiments.build import follower_starts, formation_of, run_scenario, schedule_of
 from snpd.experiments.metrics import summarize
-from snpd.control.shapes import Formation, ReferenceSchedule, formation_from_spec, preset, smoothstep
+from snpd.control.shapes import Formation, ReferenceSchedule, preset, smoothstep
 
 WEDGE_EIGHT = {
     "duration": 120.0,
@@ -47,12 +47,12 @@ def test_bad_formations(parents, name):
     ({"shape": "wedge", "followers": 2, "spacing": True}, "formation.spacing"),
     ({"shape": "column", "followers": 2, "chain": 1}, "formation.chain"),
     ({"shape": "star"}, "formation.shape"),
-    ({"followers": [{"reference": [-0.5, "x"]}]}, "formation.followers[0].reference"),
+    ({"followers": [{"reference": [-0.5, "x"]}]}, "formation.followers[0].reference[1]"),
     ({"followers": [{"reference": [-0.5, 0.0, 0.0]}]}, "formation.followers[0].reference"),
 ])
 def test_bad_formation_specs(spec, name):
     with pytest.raises(ParameterError) as info:
-        formation_from_spec(spec)
+        scenario_from_dict({"formation": spec})
     assert info.value.name == name
 
 

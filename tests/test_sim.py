@@ -145,6 +145,14 @@ def test_waypoints_visits_points():
     assert path.command(100.0) == (0.0, 0.0)
 
 
+def test_waypoint_straight_behind_turns_left():
+    # the turn is wrapped to (-pi, pi] (DESIGN.md): exactly behind is +pi, a left turn in place
+    path = Waypoints(points=((-1.0, 0.0),), speed=0.2, turn_rate=0.5)
+    v, w = path.command(0.1)
+    assert (float(v), float(w)) == (0.0, 0.5)
+    assert float(path.command(math.pi / 0.5 + 0.1)[0]) == 0.2  # then it drives
+
+
 def test_velocity_profile_from_csv(tmp_path):
     f = tmp_path / "profile.csv"
     f.write_text("t,v,omega\n0,0.1,0\n1,0.2,0.5\n2,0,0\n")

@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Protocol, Sequence, Union
 
 import numpy as np
 
-from snpd.checks import number, pair, pose, positive
+from snpd.checks import number, pair, pose, positive, wrap
 from snpd.errors import ParameterError
 
 __all__ = [
@@ -186,7 +186,7 @@ class Waypoints:
             if dist < 1e-9:
                 continue
             heading = math.atan2(py - y, px - x)
-            dth = (heading - th + math.pi) % (2 * math.pi) - math.pi
+            dth = float(wrap(heading - th))  # a waypoint straight behind: turn left (+pi), as DESIGN's (-pi, pi]
             if abs(dth) > 1e-9:
                 ts.append(t); vs.append(0.0); ws.append(math.copysign(self.turn_rate, dth))
                 t += abs(dth) / self.turn_rate
