@@ -87,20 +87,46 @@ def test_functional_core_pieces():
     np.testing.assert_allclose(P, [[0.5, 0.0], [0.0, 1.0]])
 
 
-def test_n_weight_form_agrees_with_the_two_weight_components():
-    # the SNPID baseline's n-weight form of eqs (9)-(11) against the components every SNPD uses
-    from snpd.control.neuron import _ekf_update_n
+def random_ekf_inputs(n, B=50, seed=3):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(B, n, n))
+    P = A @ np.swapaxes(A, -1, -2) + 0.1 * np.eye(n)
+    w, H, e = rng.uniform(0, 2, size=(B, n)), rng.normal(size=(B, n)), rng.normal(size=B)
+    return w, P, H, e, rng.uniform(0, 0.01, size=B)
 
-    rng = np.random.default_rng(3)
-    A = rng.normal(size=(50, 2, 2))
-    P = A @ np.swapaxes(A, -1, -2) + 0.1 * np.eye(2)
-    w, H, e = rng.uniform(0, 2, size=(50, 2)), rng.normal(size=(50, 2)), rng.normal(size=50)
-    lam, Q = rng.uniform(0, 0.01, size=50), 0.01 * np.eye(2)
-    two = ekf_update(w, P, H, e, 1e-3, 0.1, lam, Q)
-    n = _ekf_update_n(w, P, H, e, np.asarray(1e-3), np.asarray(0.1), lam, Q)
-    for a, b in zip(two, n):
-        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
-    assert np.any(two[0] == 0.0)  # the clamp was exercised
+
+def test_two_weight_step_keeps_its_operation_order():
+    # both engines and every published number rest on this order of eqs (9)-(11), to the last bit
+    w, P, H, e, lam = random_ekf_inputs(2)
+    R, eta, Q = 1e-3, 0.1, np.array([[0.01, 0.002], [0.002, 0.02]])
+    x1, x2 = H[:, 0], H[:, 1]
+    ph = [P[:, i, 0] * x1 + P[:, i, 1] * x2 for i in range(2)]
+    s = R + (x1 * ph[0] + x2 * ph[1])
+    K = [ph[i] / s for i in range(2)]
+    w_want = [np.maximum((1.0 - lam) * w[:, i] + (eta * e) * K[i], 0.0) for i in range(2)]
+    hp = [x1 * P[:, 0, j] + x2 * P[:, 1, j] for j in range(2)]
+    P_want = [[P[:, i, j] - K[i] * hp[j] + Q[i, j] for j in range(2)] for i in range(2)]
+    w_got, P_got, K_got = ekf_update(w, P, H, e, R, eta, lam, Q)
+    np.testing.assert_array_equal(K_got, np.stack(K, axis=-1))
+    np.testing.assert_array_equal(w_got, np.stack(w_want, axis=-1))
+    np.testing.assert_array_equal(P_got, np.stack([np.stack(r, axis=-1) for r in P_want], axis=-2))
+    assert np.any(w_got == 0.0) and np.any(w_got > 0.0)  # the clamp was exercised, and not everywhere
+
+
+def test_three_weights_follow_the_matrix_equations():
+    # the SNPID's three weights through the same function: eqs (9)-(11) in matrix form, by numpy
+    w, P, H, e, lam = random_ekf_inputs(3)
+    R, eta, Q = 1e-3, 0.1, 0.01 * np.eye(3)
+    PH = P @ H[..., None]  # (B, 3, 1)
+    K = PH[..., 0] / (R + (H[:, None, :] @ PH)[:, 0])  # (9)
+    w_want = np.maximum((1.0 - lam)[:, None] * w + (eta * e)[:, None] * K, 0.0)  # (10) and the clamp
+    P_want = P - K[..., None] * (H[:, None, :] @ P) + Q  # (11)
+    w_got, P_got, K_got = ekf_update(w, P, H, e, R, eta, lam, Q)
+    assert w_got.shape == (50, 3) and P_got.shape == (50, 3, 3) and K_got.shape == (50, 3)
+    np.testing.assert_allclose(K_got, K, rtol=1e-12)
+    np.testing.assert_allclose(w_got, w_want, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(P_got, P_want, rtol=1e-12, atol=1e-14)
+    assert np.any(w_got == 0.0)
 
 
 def test_reset_restores_initial_state():

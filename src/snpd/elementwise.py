@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["select", "clip", "mod_2pi"]
+__all__ = ["select", "clip", "mod_2pi", "dot", "with_item"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -32,3 +32,17 @@ def clip(x: Any, lo: Any, hi: Any) -> Any:
 def mod_2pi(x: Any) -> Any:
     """``np.mod(x, 2 pi)``: in [0, 2 pi), the sign of the divisor."""
     return np.mod(x, TWO_PI)
+
+
+def dot(a: tuple, b: tuple) -> Any:
+    """``a1 b1 + a2 b2 + ...`` of two tuples of components, summed left to right."""
+    acc = a[0] * b[0]
+    for i in range(1, len(a)):
+        acc = acc + a[i] * b[i]
+    return acc
+
+
+def with_item(t: tuple, i: int, value: Any) -> tuple:
+    """The tuple ``t`` with item ``i`` replaced by ``value``: how a loop over a tuple's components
+    builds a new tuple (numba cannot grow a tuple in a loop; its version writes the item in place)."""
+    return t[:i] + (value,) + t[i + 1:]

@@ -1,8 +1,14 @@
 """Single-neuron PD controller trained online by a regularized EKF (paper Sec. 3, eqs 5-12).
 
-The functional core (:func:`neuron_inputs`, :func:`neuron_output`, :func:`ekf_update`) works on
-numpy arrays with optional leading batch dimensions; :class:`SNPD` holds the state of one neuron
-(or of a batch of independent neurons) between control steps.
+The math is written once, on components: :func:`input_components` (eqs 6-7), :func:`pd_output`
+(eq 8) and :func:`ekf_components` (eqs 9-12 and the clamp) take tuples of components, which are
+numpy arrays of any batch shape or, compiled by :mod:`snpd.sim.compiled`, scalars, for any number
+of weights (the SNPD has two, the SNPID baseline three). :func:`neuron_inputs`,
+:func:`neuron_output` and :func:`ekf_update` apply them to arrays whose last axis holds the
+components.
+
+:class:`Neuron` holds what every neuron controller of this package keeps between control steps
+(``e(k-1)``, the first-step rule, the ``active`` mask, ``k``, ``u``); :class:`SNPD` is the paper's.
 
 Shapes, for a batch shape ``B`` (``()`` for a single neuron):
 error ``e``: ``B``; weights ``w``: ``B + (2,)``; covariance ``P``, ``Q``: ``B + (2, 2)``;
@@ -15,89 +21,102 @@ from typing import Any
 
 import numpy as np
 
+from snpd.checks import number_array
+from snpd.elementwise import dot, select, with_item
 from snpd.errors import NonFiniteInputError, ParameterError
 
-__all__ = ["SNPD", "neuron_inputs", "neuron_output", "pd_output", "ekf_update", "ekf_components", "validate_neuron_params"]
+__all__ = [
+    "Neuron", "SNPD", "input_components", "previous_error", "pd_output", "ekf_components", "neuron_inputs",
+    "neuron_output", "ekf_update", "check_psd", "validate_neuron_params", "param_repr",
+]
 
 
-def neuron_inputs(e: np.ndarray, e_prev: np.ndarray) -> np.ndarray:
-    """Inputs of the neuron, eqs (6)-(7): ``x1 = e(k)``, ``x2 = e(k) - e(k-1)``.
+def input_components(e: Any, e_prev: Any) -> tuple[Any, Any]:
+    """Eqs (6)-(7) on components: ``x1 = e(k)``, ``x2 = e(k) - e(k-1)``."""
+    return e, e - e_prev
 
-    Returns ``x`` with shape ``e.shape + (2,)``. This is also ``H(k)`` of eq (12), because the
-    neuron output is linear in its weights.
+
+def previous_error(e: Any, e_prev: Any, started: Any) -> Any:
+    """``e(k-1)`` of eq (7): the last error of an element that has stepped before, else ``e(k)``
+    itself, so that ``x2 = 0`` on its first step (the derivative input does not kick)."""
+    return select(started, e_prev, e)
+
+
+def pd_output(w: tuple, x: tuple) -> Any:
+    """Eq (8) on component tuples: ``u(k) = w1(k) x1(k) + w2(k) x2(k)`` (``+ w3 x3`` for the SNPID)."""
+    return dot(w, x)
+
+
+def ekf_components(w: tuple, P: tuple, x: tuple, e: Any, R: Any, eta: Any, lam: Any, Q: tuple) -> tuple[tuple, tuple, tuple]:
+    """One regularized EKF training step on components, eqs (9)-(11) with the clamp of Sec. 3::
+
+        K  = P H (R + H^T P H)^-1            (9)
+        w+ = max(0, (1 - lam) w + eta K e)   (10) and the clamp
+        P+ = P - K H^T P + Q                 (11)
+        H  = x                               (12): the output is linear in the weights
+
+    ``w``, ``x`` are tuples of ``n`` components, ``P``, ``Q`` tuples of ``n`` rows of ``n``; each
+    component a numpy array (any batch shape) or, compiled, a scalar. Returns ``(w+, P+, K)`` in
+    the same form. Every sum runs left to right, ``(P H)_i = P_i1 H_1 + P_i2 H_2 + ...``, so the two
+    engines and every batch shape give the same bits.
     """
-    e = np.asarray(e, dtype=float)
-    return np.stack(np.broadcast_arrays(e, e - e_prev), axis=-1)
+    n = len(w)
+    H = x
+    PH = H  # P H and H^T P: tuples of n components, filled in below
+    HP = H
+    for i in range(n):
+        PH = with_item(PH, i, dot(P[i], H))
+        hp = H[0] * P[0][i]  # column i of P: (H^T P)_i = H_1 P_1i + H_2 P_2i + ...
+        for m in range(1, n):
+            hp = hp + H[m] * P[m][i]
+        HP = with_item(HP, i, hp)
+    s = R + dot(H, PH)  # R + H^T P H: one number per neuron, so the inverse is a division
+    g = eta * e
+    K, w_next, P_next = PH, w, P
+    for i in range(n):
+        K = with_item(K, i, PH[i] / s)
+        w_next = with_item(w_next, i, np.maximum((1.0 - lam) * w[i] + g * K[i], 0.0))
+        row = P[i]
+        for j in range(n):
+            row = with_item(row, j, P[i][j] - K[i] * HP[j] + Q[i][j])
+        P_next = with_item(P_next, i, row)
+    return w_next, P_next, K
+
+
+def _parts(a: np.ndarray) -> tuple:
+    return tuple(a[..., i] for i in range(a.shape[-1]))
+
+
+def _rows(M: np.ndarray) -> tuple:
+    return tuple(_parts(M[..., i, :]) for i in range(M.shape[-2]))
+
+
+def _stack(parts: tuple) -> np.ndarray:
+    return np.stack(np.broadcast_arrays(*parts), axis=-1)
+
+
+def neuron_inputs(e: Any, e_prev: Any) -> np.ndarray:
+    """Inputs of the neuron, eqs (6)-(7), as an array ``e.shape + (2,)``. This is also ``H(k)`` of
+    eq (12), because the neuron output is linear in its weights."""
+    return _stack(input_components(np.asarray(e, dtype=float), e_prev))
 
 
 def neuron_output(w: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Neuron output, eq (8): ``u(k) = w1(k) x1(k) + w2(k) x2(k)``."""
-    return pd_output(w[..., 0], w[..., 1], x[..., 0], x[..., 1])
-
-
-def pd_output(w1: Any, w2: Any, x1: Any, x2: Any) -> Any:
-    """Eq (8) on components (arrays or, compiled, scalars)."""
-    return w1 * x1 + w2 * x2
-
-
-def ekf_components(
-    w1: Any, w2: Any, p11: Any, p12: Any, p21: Any, p22: Any, x1: Any, x2: Any, e: Any,
-    R: Any, eta: Any, lam: Any, q11: Any, q12: Any, q21: Any, q22: Any,
-) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any]:
-    """Eqs (9)-(11) and the clamp on components: the one implementation, for numpy arrays and,
-    compiled, for scalars. ``H = x`` (eq 12). Returns ``(w1+, w2+, P11+, P12+, P21+, P22+, K1, K2)``."""
-    ph1 = p11 * x1 + p12 * x2  # P H
-    ph2 = p21 * x1 + p22 * x2
-    s = R + (x1 * ph1 + x2 * ph2)  # R + H^T P H
-    k1 = ph1 / s
-    k2 = ph2 / s
-    g = eta * e
-    w1n = np.maximum((1.0 - lam) * w1 + g * k1, 0.0)
-    w2n = np.maximum((1.0 - lam) * w2 + g * k2, 0.0)
-    hp1 = x1 * p11 + x2 * p21  # H^T P
-    hp2 = x1 * p12 + x2 * p22
-    return (w1n, w2n, p11 - k1 * hp1 + q11, p12 - k1 * hp2 + q12, p21 - k2 * hp1 + q21, p22 - k2 * hp2 + q22, k1, k2)
+    """Eq (8) on arrays ``(..., n)``: ``u(k) = w(k)^T x(k)``."""
+    return pd_output(_parts(w), _parts(x))
 
 
 def ekf_update(
-    w: np.ndarray,
-    P: np.ndarray,
-    H: np.ndarray,
-    e: np.ndarray,
-    R: Any,
-    eta: Any,
-    lam: Any,
-    Q: np.ndarray,
+    w: np.ndarray, P: np.ndarray, H: np.ndarray, e: Any, R: Any, eta: Any, lam: Any, Q: Any,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One regularized EKF training step, eqs (9)-(11) with the weight clamp of Sec. 3.
-
-    ``K = P H (R + H^T P H)^-1`` (9); ``w+ = max(0, (1 - lam) w + eta K e)`` (10 and the clamp);
-    ``P+ = P - K H^T P + Q`` (11). Returns ``(w+, P+, K)``.
-    """
-    R = np.asarray(R, dtype=float)
-    eta = np.asarray(eta, dtype=float)
-    lam = np.asarray(lam, dtype=float)
-    Q = np.asarray(Q, dtype=float)
-    if w.shape[-1] != 2:
-        return _ekf_update_n(w, P, H, e, R, eta, lam, Q)
-    w1, w2, p11, p12, p21, p22, k1, k2 = ekf_components(
-        w[..., 0], w[..., 1], P[..., 0, 0], P[..., 0, 1], P[..., 1, 0], P[..., 1, 1], H[..., 0], H[..., 1], e,
-        R, eta, lam, Q[..., 0, 0], Q[..., 0, 1], Q[..., 1, 0], Q[..., 1, 1],
-    )
-    w_next = np.stack(np.broadcast_arrays(w1, w2), axis=-1)
-    p11, p12, p21, p22 = np.broadcast_arrays(p11, p12, p21, p22)
-    P_next = np.stack([np.stack([p11, p12], axis=-1), np.stack([p21, p22], axis=-1)], axis=-2)
-    return w_next, P_next, np.stack(np.broadcast_arrays(k1, k2), axis=-1)
-
-
-def _ekf_update_n(w, P, H, e, R, eta, lam, Q):
-    """Eqs (9)-(11) for any number of weights (the SNPID baseline has three); a test checks it
-    against :func:`ekf_components` for two."""
-    PH = np.einsum("...ij,...j->...i", P, H)
-    K = PH / (R + np.einsum("...i,...i->...", H, PH))[..., None]
-    w_next = np.maximum((1.0 - lam)[..., None] * w + (eta * e)[..., None] * K, 0.0)
-    P_next = P - K[..., :, None] * np.einsum("...j,...jk->...k", H, P)[..., None, :] + Q
-    return w_next, P_next, K
+    """:func:`ekf_components` on arrays: weights and ``H`` ``(..., n)``, ``P`` and ``Q`` ``(..., n, n)``.
+    Returns ``(w+, P+, K)``."""
+    R, eta, lam = (np.asarray(v, dtype=float) for v in (R, eta, lam))
+    w_next, P_next, K = ekf_components(_parts(w), _rows(P), _parts(H), e, R, eta, lam, _rows(np.asarray(Q, dtype=float)))
+    n = len(P_next)
+    flat = np.broadcast_arrays(*(p for row in P_next for p in row))
+    P_out = np.stack(flat, axis=-1).reshape(flat[0].shape + (n, n))
+    return _stack(w_next), P_out, _stack(K)
 
 
 def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:
@@ -116,47 +135,120 @@ def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:
         raise ParameterError(name, M.tolist(), f"must be positive semi-definite (eigenvalues {eig.tolist()})")
 
 
-def _as_float_array(name: str, value: Any) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(name, value, "must be a number or an array of numbers") from exc
-    return arr
-
-
 def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any) -> dict[str, np.ndarray]:
     """Validate SNPD parameters; return them as float arrays. Raises :class:`ParameterError`.
 
     R > 0, eta > 0, 0 <= lam < 1 (each may be an array of per-run values); P0 symmetric positive
     definite 2x2; Q symmetric positive semi-definite 2x2; w0 two finite values >= 0.
     """
-    out = {name: _as_float_array(name, v) for name, v in (("R", R), ("eta", eta), ("lam", lam))}
-    for name, arr in out.items():
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(name, arr.tolist(), "must be finite")
+    out = {"R": number_array("R", R), "eta": number_array("eta", eta), "lam": number_array("lam", lam)}
     if np.any(out["R"] <= 0):
         raise ParameterError("R", out["R"].tolist(), "must be > 0 (variance of the error noise)")
     if np.any(out["eta"] <= 0):
         raise ParameterError("eta", out["eta"].tolist(), "must be > 0 (learning rate)")
     if np.any(out["lam"] < 0) or np.any(out["lam"] >= 1):
         raise ParameterError("lam", out["lam"].tolist(), "must satisfy 0 <= lam < 1 (regularization gain)")
-    P0a = _as_float_array("P0", P0)
-    Qa = _as_float_array("Q", Q)
+    P0a = number_array("P0", P0)
+    Qa = number_array("Q", Q)
     check_psd("P0", P0a, definite=True)
     check_psd("Q", Qa, definite=False)
-    w0a = _as_float_array("w0", w0)
+    w0a = number_array("w0", w0)
     if w0a.shape[-1:] != (2,):
         raise ParameterError("w0", w0, f"must have 2 entries (w1, w2), got shape {w0a.shape}")
-    if not np.all(np.isfinite(w0a)):
-        raise ParameterError("w0", w0a.tolist(), "must be finite")
     if np.any(w0a < 0):
         raise ParameterError("w0", w0a.tolist(), "must be >= 0 (the weights are clamped at zero)")
     out.update(P0=P0a, Q=Qa, w0=w0a)
     return out
 
 
-class SNPD:
+def param_repr(a: Any) -> str:
+    """A parameter as the constructor takes it back: a float, or nested lists."""
+    return repr(float(a)) if np.ndim(a) == 0 else repr(np.asarray(a).tolist())
+
+
+class Neuron:
+    """What every neuron controller of this package does between control steps.
+
+    ``step(e, active=None)`` takes the error ``e(k)`` and returns the output ``u(k)``:
+
+    * ``e`` may be a float or an array with leading batch dimensions; the state then broadcasts to
+      one per element, and every element evolves independently. The batch shape is fixed by the
+      first step until :meth:`reset`.
+    * On an element's first step after construction or :meth:`reset`, ``e(k-1) := e(k)``
+      (:func:`previous_error`): the derivative input does not kick on the first sample.
+    * ``active`` (boolean, broadcastable to the batch shape) advances only some elements: the
+      others keep their state exactly, as if ``step`` had not been called for them (their ``e``
+      is ignored and may be NaN; their returned ``u`` is NaN).
+    * A non-finite ``e`` of an active element raises :class:`NonFiniteInputError` and leaves the
+      state untouched.
+
+    ``k`` counts the steps, ``u`` is the last output. A subclass names its state in ``_state``
+    (attribute, and how many trailing axes an element's value has: 1 for weights, 2 for a
+    covariance, 0 for a number), gives its initial values in :meth:`_initial_state` and computes
+    one step of every element in :meth:`_advance`.
+    """
+
+    _state: tuple[tuple[str, int], ...] = ()
+
+    def _initial_state(self) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def _advance(self, e: np.ndarray, e_prev: np.ndarray, state: dict[str, np.ndarray]) -> tuple[Any, dict[str, np.ndarray]]:
+        """``(u(k), next state)`` of every element, from ``e(k)``, ``e(k-1)`` and the state (each
+        entry broadcast to the batch shape)."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Return to the initial state, and forget the previous error."""
+        for name, value in self._initial_state().items():
+            setattr(self, name, value)
+        self.e_prev: np.ndarray | None = None
+        self._started: np.ndarray | bool = False
+        self.u: np.ndarray | float = 0.0
+        self.k = 0
+
+    def step(self, e: Any, active: Any = None) -> np.ndarray | float:
+        """Advance one control step with the error ``e(k)``; return ``u(k)``, computed with the
+        state of step k (afterwards the state is that of step k+1)."""
+        e_arr = np.asarray(e, dtype=float)
+        mask = None if active is None else np.asarray(active, dtype=bool)
+        finite = np.isfinite(e_arr)
+        if not np.all(finite if mask is None else finite | ~mask):
+            raise NonFiniteInputError("e", e)
+        held = {name: np.asarray(getattr(self, name)) for name, _ in self._state}
+        shapes = [e_arr.shape] + [held[name].shape[:held[name].ndim - axes] for name, axes in self._state]
+        batch = np.broadcast_shapes(*shapes, *([] if mask is None else [mask.shape]))
+        if mask is not None:
+            mask = np.broadcast_to(mask, batch)
+            e_arr = np.where(mask, e_arr, 0.0)  # keeps the NaN of idle elements out of the arithmetic
+        e_arr = np.broadcast_to(e_arr, batch)
+        e_prev = e_arr if self.e_prev is None else previous_error(e_arr, self.e_prev, self._started)
+        state = {name: np.broadcast_to(held[name], batch + held[name].shape[held[name].ndim - axes:])
+                 for name, axes in self._state}
+        u, nxt = self._advance(e_arr, e_prev, state)
+        if mask is None:
+            for name, _ in self._state:
+                setattr(self, name, nxt[name])
+            self.e_prev = np.array(e_arr)
+            self._started = np.ones(batch, dtype=bool)
+        else:
+            for name, axes in self._state:
+                setattr(self, name, np.where(mask.reshape(batch + (1,) * axes), nxt[name], state[name]))
+            self.e_prev = np.where(mask, e_arr, np.broadcast_to(e_prev, batch))
+            self._started = mask | self._started
+            u = np.where(mask, u, np.nan)
+        self.k += 1
+        u = np.asarray(u)
+        self.u = float(u) if u.ndim == 0 else u
+        return self.u
+
+
+class SNPD(Neuron):
     """Single-neuron PD controller whose gains are trained online by a regularized EKF.
+
+    ``step(e)`` (:class:`Neuron`) takes the error ``e(k)`` (eq 5) and returns ``u(k)`` (eq 8),
+    computed with the weights ``w(k)``; afterwards ``w`` is ``w(k+1)`` (eq 10, clamped), ``P`` is
+    ``P(k+1)`` (eq 11), ``K`` is ``K(k)`` (eq 9) and ``x`` is ``x(k)`` (eqs 6-7).
 
     Parameters
     ----------
@@ -168,35 +260,17 @@ class SNPD:
         Regularization gain, ``lambda`` in eq (10). Paper: 0.001; ``lam=0`` is the unregularized
         EKF of the paper's comparison.
     P0 : (2, 2) array
-        Initial weight-error covariance ``P(0)``. Paper: identity.
+        Initial weight-error covariance ``P(0)``. Default (``None``) the paper's identity.
     Q : (2, 2) array
-        Weight process-noise covariance ``Q`` in eq (11). Paper: 0.01 I.
+        Weight process-noise covariance ``Q`` in eq (11). Default (``None``) the paper's 0.01 I.
     w0 : (w1, w2)
         Initial weights (proportional, derivative). The paper does not state them; 0 is our default.
-
-    Notes
-    -----
-    On the first step after construction or :meth:`reset`, ``e(k-1) := e(k)``, so ``x2 = 0``: the
-    derivative input does not kick on the first sample.
-
-    ``e`` may be a float or an array with leading batch dimensions; the weights and ``P`` then
-    broadcast to one per element, and every element evolves independently. The batch shape is
-    fixed by the first step until :meth:`reset`.
     """
 
-    def __init__(
-        self,
-        R: Any = 1e-3,
-        eta: Any = 0.1,
-        lam: Any = 1e-3,
-        P0: Any = None,
-        Q: Any = None,
-        w0: Any = (0.0, 0.0),
-        **unknown: Any,
-    ) -> None:
-        if unknown:
-            name = sorted(unknown)[0]
-            raise TypeError(f"SNPD() got an unexpected keyword argument {name!r}")
+    _state = (("w", 1), ("P", 2), ("K", 1), ("x", 1))
+
+    def __init__(self, R: Any = 1e-3, eta: Any = 0.1, lam: Any = 1e-3, P0: Any = None, Q: Any = None,
+                 w0: Any = (0.0, 0.0)) -> None:
         p = validate_neuron_params(
             R, eta, lam, np.eye(2) if P0 is None else P0, 0.01 * np.eye(2) if Q is None else Q, w0
         )
@@ -204,67 +278,16 @@ class SNPD:
         self.P0, self.Q, self.w0 = p["P0"], p["Q"], p["w0"]
         self.reset()
 
-    def reset(self) -> None:
-        """Return to the initial weights and covariance, and forget the previous error."""
-        self.w = self.w0.copy()
-        self.P = self.P0.copy()
-        self.K = np.zeros_like(self.w0)
-        self.e_prev: np.ndarray | None = None
-        self._started: np.ndarray | bool = False
-        self.x = np.zeros_like(self.w0)
-        self.u: np.ndarray | float = 0.0
-        self.k = 0
+    def _initial_state(self) -> dict[str, np.ndarray]:
+        return {"w": self.w0.copy(), "P": self.P0.copy(), "K": np.zeros_like(self.w0), "x": np.zeros_like(self.w0)}
 
-    def step(self, e: Any, active: Any = None) -> np.ndarray | float:
-        """Advance one control step with the error ``e(k)`` (eq 5); return ``u(k)`` (eq 8).
-
-        ``u(k)`` uses the weights ``w(k)``; afterwards ``self.w`` is ``w(k+1)`` (eq 10, clamped),
-        ``self.P`` is ``P(k+1)`` (eq 11) and ``self.K`` is ``K(k)`` (eq 9).
-        A non-finite ``e`` raises :class:`NonFiniteInputError` and leaves the state untouched.
-
-        ``active`` (boolean, broadcastable to the batch shape) lets a batch advance only some of
-        its elements: the others keep their state exactly, as if ``step`` had not been called for
-        them (their ``e`` is ignored and may be NaN; their returned ``u`` is NaN).
-        """
-        e_arr = np.asarray(e, dtype=float)
-        mask = None if active is None else np.asarray(active, dtype=bool)
-        finite = np.isfinite(e_arr)
-        if not np.all(finite if mask is None else finite | ~mask):
-            raise NonFiniteInputError("e", e)
-        shapes = [e_arr.shape, self.w.shape[:-1]] + ([] if mask is None else [mask.shape])
-        batch = np.broadcast_shapes(*shapes)
-        if mask is not None:
-            mask = np.broadcast_to(mask, batch)
-            e_arr = np.where(mask, e_arr, 0.0)  # keeps NaN of idle elements out of the arithmetic
-        # e(k-1) := e(k) for every element that has not stepped yet: no derivative kick
-        e_prev = e_arr if self.e_prev is None else np.where(self._started, self.e_prev, e_arr)
-        x = neuron_inputs(e_arr, e_prev)
-        w = np.broadcast_to(self.w, batch + (2,))
-        P = np.broadcast_to(self.P, batch + (2, 2))
-        u = neuron_output(w, x)
-        w_next, P_next, K = ekf_update(w, P, x, e_arr, self.R, self.eta, self.lam, self.Q)
-        if mask is None:
-            self.w, self.P, self.K, self.x = w_next, P_next, K, x
-            self.e_prev = e_arr.copy()
-            self._started = np.ones(batch, dtype=bool)
-        else:
-            m1 = mask[..., None]
-            self.w = np.where(m1, w_next, w)
-            self.P = np.where(m1[..., None], P_next, P)
-            self.K = np.where(m1, K, np.broadcast_to(self.K, batch + (2,)))
-            self.x = np.where(m1, x, np.broadcast_to(self.x, batch + (2,)))
-            self.e_prev = np.where(mask, e_arr, np.broadcast_to(e_prev, batch))
-            self._started = mask | self._started
-            u = np.where(mask, u, np.nan)
-        self.k += 1
-        self.u = float(u) if u.ndim == 0 else u
-        return self.u
+    def _advance(self, e, e_prev, state):
+        x = neuron_inputs(e, e_prev)
+        w, P, K = ekf_update(state["w"], state["P"], x, e, self.R, self.eta, self.lam, self.Q)
+        return neuron_output(state["w"], x), {"w": w, "P": P, "K": K, "x": x}
 
     def __repr__(self) -> str:
-        def fmt(a: np.ndarray) -> str:
-            return repr(float(a)) if a.ndim == 0 else repr(a.tolist())
-
         return (
-            f"SNPD(R={fmt(self.R)}, eta={fmt(self.eta)}, lam={fmt(self.lam)}, "
+            f"SNPD(R={param_repr(self.R)}, eta={param_repr(self.eta)}, lam={param_repr(self.lam)}, "
             f"P0={self.P0.tolist()!r}, Q={self.Q.tolist()!r}, w0={tuple(self.w0.tolist())!r})"
         )

@@ -27,6 +27,7 @@ from typing import Any, Callable
 import numba
 import numpy as np
 from numba import types
+from numba.cpython.unsafe.tuple import tuple_setitem
 from numba.extending import overload, register_jitable
 
 from snpd import elementwise
@@ -34,7 +35,7 @@ from snpd.control import formation, neuron
 from snpd.control.formation import (
     FormationController, command_components, offset_components, relative_components, rotated_components, saturate_components,
 )
-from snpd.control.neuron import ekf_components, pd_output
+from snpd.control.neuron import ekf_components, input_components, pd_output, previous_error
 from snpd.sim import measurement, noise, turtlebot3
 from snpd.sim.measurement import BatchModelCamera, draw_index, draws_per_frame, kept_frame
 from snpd.sim.noise import normal
@@ -92,6 +93,15 @@ for _fn in (
     measurement.draws_per_frame, measurement.draw_index, measurement.kept_frame,
 ):
     register_jitable(error_model="numpy")(_fn)  # no zero-division checks: inf and NaN as numpy
+for _fn in (elementwise.dot, neuron.input_components, neuron.previous_error):
+    register_jitable(error_model="numpy")(_fn)
+
+
+@overload(elementwise.with_item)
+def _with_item_tuple(t, i, value):
+    if isinstance(t, types.UniTuple):
+        return lambda t, i, value: tuple_setitem(t, i, value)  # a new tuple, in registers
+    return None
 
 
 def cache_dir() -> Path:
@@ -147,14 +157,19 @@ def set_threads(n: int) -> None:
 
 @numba.njit(inline="always", error_model="numpy")
 def _neuron_step(s, prm, e):
-    """One SNPD step (as :meth:`snpd.control.neuron.SNPD.step`) on its state ``s`` = w1, w2, P11, P12, P21,
-    P22, e(k-1), started and its parameters ``prm`` = (state at start), R, eta, lam, Q; returns u(k)."""
-    e_prev = s[6] if s[7] != 0.0 else e  # no derivative kick on the first step
-    x2 = e - e_prev
-    u = pd_output(s[0], s[1], e, x2)
-    w1, w2, p11, p12, p21, p22, _, _ = ekf_components(
-        s[0], s[1], s[2], s[3], s[4], s[5], e, x2, e, prm[6], prm[7], prm[8], prm[9], prm[10], prm[11], prm[12])
-    s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7] = w1, w2, p11, p12, p21, p22, e, 1.0
+    """One SNPD step on its state ``s`` = w1, w2, P11, P12, P21, P22, e(k-1), started and its
+    parameters ``prm`` = (state at start), R, eta, lam, Q; returns u(k). The kernel steps a run's
+    neurons only on a delivered frame, so there is no ``active`` mask here; the rest is
+    :meth:`snpd.control.neuron.Neuron.step` with the SNPD's math, the same component functions."""
+    x = input_components(e, previous_error(e, s[6], s[7] != 0.0))
+    w = (s[0], s[1])
+    u = pd_output(w, x)
+    w, P, _ = ekf_components(w, ((s[2], s[3]), (s[4], s[5])), x, e, prm[6], prm[7], prm[8],
+                             ((prm[9], prm[10]), (prm[11], prm[12])))
+    s[0], s[1] = w
+    s[2], s[3] = P[0]
+    s[4], s[5] = P[1]
+    s[6], s[7] = e, 1.0
     return u
 
 
