@@ -1,6 +1,10 @@
 """The compiled batch engine against the numpy one (the same functions, compiled for scalars)."""
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,8 +15,9 @@ from snpd import elementwise  # noqa: E402
 from snpd.experiments.batch import resolve_engine, run_batch, simulate_group  # noqa: E402
 from snpd.experiments.config import scenario_from_dict  # noqa: E402
 from snpd.errors import ParameterError  # noqa: E402
-from snpd.experiments.build import run_scenario
+from snpd.experiments.build import run_scenario  # noqa: E402
 from snpd.experiments.metrics import summarize  # noqa: E402
+from snpd.control import neuron  # noqa: E402
 from snpd.sim import compiled, noise  # noqa: E402
 
 from test_batch import varied_scenarios  # noqa: E402
@@ -26,28 +31,52 @@ def assert_same_metrics(a, b):
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
-def test_compiled_equals_numpy_on_varied_runs():
-    # per-run lambda, eta, R, w0, noise, latency 0-4, drops up to 30 %, wheel lags 0 / 0.05 / 0.2 s
-    scenarios = varied_scenarios(12, duration=15.0)
-    assert_same_metrics(simulate_group(scenarios, engine="compiled"), simulate_group(scenarios, engine="numpy"))
-
-
-def test_compiled_equals_numpy_for_a_chain_with_switches_slip_and_substeps():
+def branch_scenarios(robot):
+    """A lockstep group that takes every branch of a control step: a three-follower chain (the
+    second and third follower's feedforward is the command their leader held), a formation switch,
+    slip on a follower and on the lead robot, and per run latency 0 to 4 frames, up to 30 % dropped
+    frames, wheel lag 0 / 0.05 / 0.2 s, and varied neuron and noise parameters."""
     base = {
-        "duration": 20.0,
+        "duration": 12.0,
         "formation": {"shape": "column", "followers": 3, "spacing": 0.5, "chain": True},
-        "formation_switches": [{"time": 8.0, "blend": 2.0, "shape": "column", "spacing": 0.7, "chain": True}],
-        "disturbances": [{"robot": 2, "wheel": "left", "start": 12.0, "duration": 2.0, "slip": 0.7},
+        "formation_switches": [{"time": 5.0, "blend": 2.0, "shape": "column", "spacing": 0.7, "chain": True}],
+        "disturbances": [{"robot": 2, "wheel": "left", "start": 7.0, "duration": 2.0, "slip": 0.7},
                          {"robot": 0, "wheel": "both", "start": 3.0, "duration": 0.5, "slip": 0.3}],
-        "robot": {"substeps": 2, "command_resolution": 0.0},
+        "robot": robot,
         "path": {"kind": "figure_eight", "size": 0.8, "period": 60.0},
     }
-    scenarios = [scenario_from_dict({**base, "seed": seed, "controller": {"neuron": {"lam": lam}}})
-                 for seed, lam in ((0, 0.0), (1, 1e-3), (2, 5e-3), (3, 1e-3))]
+    runs = [  # latency, drop probability, wheel lag, lambda, eta, R, w0 of the y neurons, noise xy
+        (0, 0.0, 0.0, 0.0, 0.1, 1e-3, 0.0, 0.0),
+        (1, 0.1, 0.05, 1e-3, 0.3, 5e-4, 1.0, 0.002),
+        (2, 0.3, 0.2, 5e-3, 0.05, 2e-3, 0.5, 0.0007),
+        (3, 0.01, 0.1, 1e-3, 0.1, 1e-3, 0.0, 0.003),
+        (4, 0.2, 0.0, 0.0, 0.2, 1e-3, 2.0, 0.001),
+        (0, 0.3, 0.2, 1e-3, 0.1, 1e-3, 0.0, 0.0007),
+    ]
+    return [scenario_from_dict({
+        **base, "seed": seed,
+        "controller": {"neuron_x": {"lam": lam, "eta": eta}, "neuron_y": {"R": R, "w0": [w0, 0.0]}},
+        "camera": {"latency_frames": latency, "drop_probability": drop, "noise_xy": noise},
+        "robot": {**robot, "wheel_time_constant": lag},
+    }) for seed, (latency, drop, lag, lam, eta, R, w0, noise) in enumerate(runs)]
+
+
+@pytest.mark.parametrize("robot", [{"substeps": 1, "command_resolution": 0.01}, {"substeps": 2, "command_resolution": 0.0}],
+                         ids=["quantized", "substeps-2"])
+def test_both_loops_agree_on_every_branch(robot):
+    # the kernel keeps its own loop (numba runs no objects): it must take every branch of
+    # snpd.sim.loop.simulate's control step the same way, to the last bit
+    scenarios = branch_scenarios(robot)
     a = simulate_group(scenarios, engine="compiled")
     b = simulate_group(scenarios, engine="numpy")
-    assert a["error_norm"].shape[-1] == 3
     assert_same_metrics(a, b)
+    # the branches were taken: dropped frames after the latency, frames before it, saturation
+    latency = np.array([s.camera.latency_frames for s in scenarios])
+    k = np.arange(a["valid"].shape[0])[:, None]
+    assert a["valid"][0, latency == 0].any() and not (a["valid"] & (k < latency)).any()
+    assert (~a["valid"] & (k >= latency)).any()  # a dropped frame
+    assert a["saturated"].any() and not a["saturated"].all()
+    assert a["error_norm"].shape[-1] == 3
 
 
 def test_compiled_batch_member_equals_the_single_run():
@@ -111,6 +140,27 @@ def test_compiled_mod_2pi_has_numpys_bits():
 
 
 @numba.njit
+def _ekf_scalar(w, P, x, e, R, eta, lam, Q):
+    return neuron.ekf_components(w, P, x, e, R, eta, lam, Q)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_compiled_ekf_step_has_numpys_bits(n):
+    # the one implementation of eqs (9)-(11), compiled for scalars: the SNPD's two weights (the
+    # kernel) and the SNPID's three
+    rng = np.random.default_rng(n)
+    for _ in range(200):
+        A = rng.normal(size=(n, n))
+        P = A @ A.T + 0.1 * np.eye(n)
+        w, x, Q = rng.uniform(0, 2, n), rng.normal(size=n), 0.01 * np.eye(n)
+        e, lam = rng.normal(), rng.uniform(0, 0.01)
+        got = _ekf_scalar(tuple(w), tuple(map(tuple, P)), tuple(x), e, 1e-3, 0.1, lam, tuple(map(tuple, Q)))
+        want = neuron.ekf_update(w, P, x, np.float64(e), 1e-3, 0.1, lam, Q)
+        for g, a in zip(got, want):
+            np.testing.assert_array_equal(np.array(g), a)
+
+
+@numba.njit
 def _quantile_scalar(u):
     return noise.normal_quantile(u)
 
@@ -138,13 +188,29 @@ def test_counter_based_normals_are_standard_and_independent():
     assert 0.0 < u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.005
 
 
-def test_unwritable_cache_compiles_without_caching(tmp_path):
-    # numba's own fallback would cache next to compiled.py, where a change to the math goes unseen
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
+def _probe(x):
+    return x
 
+
+def test_unwritable_cache_means_no_cache(tmp_path, monkeypatch):
+    # numba's own fallback would cache next to compiled.py, where a change to the math goes unseen;
+    # decorating compiles nothing, so this is cheap
+    from numba.core.caching import NullCache
+
+    monkeypatch.setenv("SNPD_CACHE_DIR", str(tmp_path))
+    cached = compiled._cached_jit()(_probe)
+    assert str(cached._cache._cache_path).startswith(str(compiled.cache_dir()))
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("SNPD_CACHE_DIR", str(blocker / "cache"))
+    assert isinstance(compiled._cached_jit()(_probe)._cache, NullCache)
+
+
+# compiling the kernels from scratch takes about 12 s on every run, so this runs on request only
+# (SNPD_TEST_COMPILE=1); every other test reuses the kernels cached under the digest of the sources
+@pytest.mark.skipif(not os.environ.get("SNPD_TEST_COMPILE"), reason="compiles from scratch: set SNPD_TEST_COMPILE=1")
+def test_unwritable_cache_compiles_without_caching(tmp_path):
+    # the whole engine, in a fresh process, without any cache: it compiles, runs and writes nothing
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     pycache = Path(compiled.__file__).parent / "__pycache__"

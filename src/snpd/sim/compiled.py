@@ -4,11 +4,18 @@ Not a second implementation of the math: the kernel below calls the component fu
 :mod:`snpd.control.neuron` (eqs 8-11), :mod:`snpd.control.formation` (eqs 1, 2, 4, saturation),
 :mod:`snpd.sim.turtlebot3` (firmware, wheels, exact lag, quadrature) and :mod:`snpd.sim.measurement`
 / :mod:`snpd.sim.noise` (noise, drops), which numba compiles for scalars (``register_jitable``).
-What is written here is only the loop: the order of a control step of :func:`~snpd.sim.loop.simulate`
+Both engines take their per-step inputs from :func:`snpd.sim.loop.control_inputs`. What is written
+here is only the loop (:func:`_one_run`): the order of a control step of :func:`~snpd.sim.loop.simulate`
 (camera, leader command, controller on a delivered frame, hold, metrics, robots), for one run at a
-time, runs spread over the thread pool in chunks, with no array temporaries. The tests check that it
-gives the numpy loop's metrics to the last bit (both call the same libm; on a platform where numpy's
-own SIMD functions are used, expect agreement to round-off).
+time, runs spread over the thread pool in chunks, with no array temporaries. A test walks both loops
+through every branch (latency 0 and more, dropped frames, a chain's feedforward, slip, switches,
+wheel lag 0 and more, substeps, command quantization on and off) and checks they give the same
+metrics to the last bit (both call the same libm; on a platform where numpy's own SIMD functions
+are used, expect agreement to round-off).
+
+The kernel's arguments are grouped in named tuples: what every run is given at each step
+(:class:`Steps`), the robots' and the controller's constants (:class:`Robot`, :class:`Control`), what
+differs between runs (:class:`Runs`, :class:`Camera`) and the outputs (:class:`Metrics`).
 
 The lead robot's path commands are the same in every run, so its trajectory is computed once per
 distinct wheel lag and shared. Supports what :func:`snpd.experiments.batch.simulate_group`
@@ -22,7 +29,7 @@ import hashlib
 import os
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numba
 import numpy as np
@@ -37,6 +44,7 @@ from snpd.control.formation import (
 )
 from snpd.control.neuron import ekf_components, input_components, pd_output, previous_error
 from snpd.sim import measurement, noise, turtlebot3
+from snpd.sim.loop import control_inputs
 from snpd.sim.measurement import BatchModelCamera, draw_index, draws_per_frame, kept_frame
 from snpd.sim.noise import normal
 from snpd.sim.paths import LeaderPath
@@ -155,40 +163,111 @@ def set_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
 
 
+class Steps(NamedTuple):
+    """What every run is given at each control step ``k`` (:func:`snpd.sim.loop.control_inputs`), and
+    the lead robot's poses, computed once per distinct wheel lag ``u``."""
+
+    path_cmd: np.ndarray  # (k, 2): the lead robot's path command (v, w)
+    references: np.ndarray  # (k, F, 2)
+    slip: np.ndarray  # (k, robot, 2): left, right
+    leader_pose: np.ndarray  # (k, u, 3)
+    leader_cs: np.ndarray  # (k, u, 2): cos and sin of its heading
+
+
+class Robot(NamedTuple):
+    """The robots' constants (:class:`~snpd.sim.turtlebot3.TurtleBot3Params`) and the substep ``h``."""
+
+    h: float
+    substeps: int
+    radius: float
+    separation: float
+    resolution: float
+    v_max: float
+    w_max: float
+
+
+class Control(NamedTuple):
+    """The formation controller's constants: each follower's leader (0 the lead robot, ``k`` follower ``k``),
+    ``d`` and the command limits."""
+
+    parents: np.ndarray
+    d: float
+    v_max: float
+    w_max: float
+
+
+class Runs(NamedTuple):
+    """What differs between runs (first axis): the followers' start poses, the wheel lag factors and
+    which lead robot track they make, the neurons of the x and y errors (:func:`_neuron_table`)."""
+
+    follower0: np.ndarray  # (B, F, 3)
+    lag: np.ndarray  # (B, 8): turtlebot3.lag_factors
+    leader_of_run: np.ndarray  # (B,): index u of Steps.leader_pose
+    neuron_x: np.ndarray  # (B, F, 13)
+    neuron_y: np.ndarray
+
+
+class Camera(NamedTuple):
+    """The model camera of every run (:class:`~snpd.sim.measurement.BatchModelCamera`)."""
+
+    keys: np.ndarray  # (B,): random stream keys
+    sigma: np.ndarray  # (B, robot, 3): noise standard deviations
+    latency: np.ndarray  # (B,): frames
+    drop: np.ndarray  # (B,): drop probability
+
+
+class Metrics(NamedTuple):
+    """The outputs, run-major: ``record="metrics"`` of :func:`snpd.sim.loop.simulate`."""
+
+    valid: np.ndarray  # (B, k)
+    saturated: np.ndarray  # (B, k, F)
+    error_norm: np.ndarray  # (B, k, F)
+    min_distance: np.ndarray  # (B, k)
+    weights_final: np.ndarray  # (2 neurons, B, F, 2)
+    weights_max: np.ndarray  # (2 neurons, B, F, 2)
+
+
+# one neuron's state in the kernel: w1, w2, P11, P12, P21, P22, e(k-1), started (0 or 1)
+_W, _P, _E_PREV, _STARTED, _NEURON_STATE = 0, 2, 6, 7, 8
+# and its parameters (_neuron_table): the initial state (w, P), R, eta, lam, Q
+_R, _ETA, _LAM, _Q = 6, 7, 8, 9
+
+
 @numba.njit(inline="always", error_model="numpy")
 def _neuron_step(s, prm, e):
-    """One SNPD step on its state ``s`` = w1, w2, P11, P12, P21, P22, e(k-1), started and its
-    parameters ``prm`` = (state at start), R, eta, lam, Q; returns u(k). The kernel steps a run's
-    neurons only on a delivered frame, so there is no ``active`` mask here; the rest is
-    :meth:`snpd.control.neuron.Neuron.step` with the SNPD's math, the same component functions."""
-    x = input_components(e, previous_error(e, s[6], s[7] != 0.0))
-    w = (s[0], s[1])
+    """One step of an SNPD on its state ``s`` with its parameters ``prm``; returns ``u(k)``. The
+    kernel steps a run's neurons only on a delivered frame, so there is no ``active`` mask here;
+    the rest is :meth:`snpd.control.neuron.Neuron.step` with the math of
+    :class:`~snpd.control.neuron.SNPD`, by the same component functions."""
+    x = input_components(e, previous_error(e, s[_E_PREV], s[_STARTED] != 0.0))
+    w = (s[_W], s[_W + 1])
+    P = ((s[_P], s[_P + 1]), (s[_P + 2], s[_P + 3]))
+    Q = ((prm[_Q], prm[_Q + 1]), (prm[_Q + 2], prm[_Q + 3]))
     u = pd_output(w, x)
-    w, P, _ = ekf_components(w, ((s[2], s[3]), (s[4], s[5])), x, e, prm[6], prm[7], prm[8],
-                             ((prm[9], prm[10]), (prm[11], prm[12])))
-    s[0], s[1] = w
-    s[2], s[3] = P[0]
-    s[4], s[5] = P[1]
-    s[6], s[7] = e, 1.0
+    w, P, _ = ekf_components(w, P, x, e, prm[_R], prm[_ETA], prm[_LAM], Q)
+    s[_W], s[_W + 1] = w
+    s[_P], s[_P + 1] = P[0]
+    s[_P + 2], s[_P + 3] = P[1]
+    s[_E_PREV], s[_STARTED] = e, 1.0
     return u
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _advance(x, y, th, wl, wr, cmd_v, cmd_w, sl, sr, L, h, substeps, radius, separation):
+def _advance(x, y, th, wl, wr, cmd_v, cmd_w, sl, sr, L, robot):
     """:meth:`snpd.sim.turtlebot3.TurtleBot3.advance` of one robot, without the odometry."""
-    tl, tr = wheel_components(cmd_v, cmd_w, radius, separation)
+    tl, tr = wheel_components(cmd_v, cmd_w, robot.radius, robot.separation)
     e_end = L[6]
-    for _ in range(substeps):
+    for _ in range(robot.substeps):
         gl, gr = wl - tl, wr - tr
-        v_t, w_t = body_components(tl, tr, radius, separation, sl, sr)
-        dv, dw = body_components(gl, gr, radius, separation, sl, sr)
-        x, y, th = integrate_components(x, y, th, v_t, w_t, dv, dw, L, h)
+        v_t, w_t = body_components(tl, tr, robot.radius, robot.separation, sl, sr)
+        dv, dw = body_components(gl, gr, robot.radius, robot.separation, sl, sr)
+        x, y, th = integrate_components(x, y, th, v_t, w_t, dv, dw, L, robot.h)
         wl, wr = tl + gl * e_end, tr + gr * e_end
     return x, y, wrap_heading(th), wl, wr
 
 
 @_cached_jit()
-def _leader_tracks(lead0, path_cmd, slip, lags, h, substeps, radius, separation, resolution, v_max, w_max):
+def _leader_tracks(lead0, path_cmd, slip, lags, robot):
     """The lead robot's poses at every step, and their cos and sin, once per distinct wheel lag."""
     n, U = path_cmd.shape[0], lags.shape[0]
     track = np.empty((n, U, 3))
@@ -199,114 +278,116 @@ def _leader_tracks(lead0, path_cmd, slip, lags, h, substeps, radius, separation,
         for k in range(n):
             track[k, u, 0], track[k, u, 1], track[k, u, 2] = x, y, th
             cs[k, u, 0], cs[k, u, 1] = np.cos(th), np.sin(th)
-            cmd_v, cmd_w = firmware_command(path_cmd[k, 0], path_cmd[k, 1], resolution, v_max, w_max)
-            x, y, th, wl, wr = _advance(x, y, th, wl, wr, cmd_v, cmd_w, slip[k, 0, 0], slip[k, 0, 1], L, h, substeps,
-                                        radius, separation)
+            cmd_v, cmd_w = firmware_command(path_cmd[k, 0], path_cmd[k, 1], robot.resolution, robot.v_max, robot.w_max)
+            x, y, th, wl, wr = _advance(x, y, th, wl, wr, cmd_v, cmd_w, slip[k, 0, 0], slip[k, 0, 1], L, robot)
     return track, cs
 
 
-@_cached_jit(parallel=True)
-def _kernel(
-    leader_track, leader_cs, leader_of_run, path_cmd, refs, slip, parents, fol0, lag, h, substeps,
-    radius, separation, resolution, robot_v_max, robot_w_max, d, v_max, w_max,
-    nx, ny, keys, sigma, latency, drop,
-    valid_out, sat_out, err_out, mind_out, w_final, w_max_out,
-):
-    n_steps = path_cmd.shape[0]
-    B, F = fol0.shape[0], fol0.shape[1]
+@numba.njit(error_model="numpy")
+def _one_run(b, steps, robot, control, runs, camera, out):
+    """Run ``b`` from start to end: the control step of :func:`snpd.sim.loop.simulate`, in its order.
+
+    Not inlined into the kernel's parallel loop: numba loses writes made there through a tuple of
+    arrays (``out``), and a call keeps them."""
+    n_steps = steps.path_cmd.shape[0]
+    F = runs.follower0.shape[1]
     n_robots = F + 1
     per_frame = np.uint64(draws_per_frame(n_robots))
-    for b in numba.prange(B):
-        lt = leader_of_run[b]
-        L = (lag[b, 0], lag[b, 1], lag[b, 2], lag[b, 3], lag[b, 4], lag[b, 5], lag[b, 6], lag[b, 7])
-        key = keys[b]
-        size = latency[b] + 1
-        slot = 0  # k % size, kept without a division
-        ring = np.empty((size, n_robots, 3))
-        kept = np.zeros(size, dtype=np.bool_)
-        z = np.empty(3 * n_robots)
-        pose = fol0[b].copy()
-        wheel = np.zeros((F, 2))
-        cmd = np.zeros((F, 2))
-        hold = np.zeros((F, 2))
-        held = np.zeros((F, 2))
-        sat = np.zeros(F, dtype=np.bool_)
-        # per follower and axis (0: x, 1: y): w1, w2, P11, P12, P21, P22, e(k-1), started
-        st = np.empty((F, 2, 8))
-        wmx = np.zeros((F, 2, 2))
-        for j in range(F):
-            for a in range(2):
-                src = nx if a == 0 else ny
-                for i in range(6):  # w, P: the neurons' current (initial) state
-                    st[j, a, i] = src[b, j, i]
-                st[j, a, 6] = 0.0
-                st[j, a, 7] = 0.0
-        for k in range(n_steps):
-            # 1. the camera exposes the true poses at t_k and delivers the frame exposed latency frames ago
-            kk = np.uint64(k)
-            for m in range(3 * n_robots):
-                z[m] = normal(key, draw_index(kk, per_frame, np.uint64(m)))
-            for r in range(n_robots):
-                for c in range(3):
-                    true_rc = leader_track[k, lt, c] if r == 0 else pose[r - 1, c]
-                    ring[slot, r, c] = true_rc + sigma[b, r, c] * z[3 * r + c]
-                ring[slot, r, 2] = wrap_heading(ring[slot, r, 2])
-            kept[slot] = kept_frame(key, kk, per_frame, drop[b])
-            read = slot + 1 if slot + 1 < size else 0  # the frame exposed latency = size - 1 frames ago
-            valid = k >= latency[b] and kept[read]
-            # 2.-3. on a delivered frame, the controller; every robot otherwise keeps its command
-            if valid:
-                for j in range(F):
-                    held[j, 0], held[j, 1] = hold[j, 0], hold[j, 1]
-                for j in range(F):
-                    q = parents[j]
-                    xr, yr, tr = relative_components(ring[read, q, 0], ring[read, q, 1], ring[read, q, 2],
-                                                     ring[read, j + 1, 0], ring[read, j + 1, 1], ring[read, j + 1, 2])
-                    xh, yh = offset_components(xr, yr, tr, d)
-                    u_x = _neuron_step(st[j, 0], nx[b, j], refs[k, j, 0] - xh)
-                    u_y = _neuron_step(st[j, 1], ny[b, j], refs[k, j, 1] - yh)
-                    if q == 0:
-                        lv, lw = path_cmd[k, 0], path_cmd[k, 1]
-                    else:
-                        lv, lw = held[q - 1, 0], held[q - 1, 1]
-                    v_raw, w_raw = command_components(u_x, u_y, xr, yr, tr, lv, lw, d)
-                    v, w, clipped = saturate_components(v_raw, w_raw, v_max, w_max)
-                    hold[j, 0], hold[j, 1], sat[j] = v, w, clipped
-                    cmd[j, 0], cmd[j, 1] = firmware_command(v, w, resolution, robot_v_max, robot_w_max)
-            # metrics of the true poses (before the robots move, as the numpy loop records them)
-            valid_out[b, k] = valid
-            lx, ly, lth = leader_track[k, lt, 0], leader_track[k, lt, 1], leader_track[k, lt, 2]
+    parents, d = control.parents, control.d
+    lt = runs.leader_of_run[b]
+    L = (runs.lag[b, 0], runs.lag[b, 1], runs.lag[b, 2], runs.lag[b, 3], runs.lag[b, 4], runs.lag[b, 5],
+         runs.lag[b, 6], runs.lag[b, 7])
+    key, latency, sigma = camera.keys[b], camera.latency[b], camera.sigma[b]
+    size = latency + 1
+    slot = 0  # k % size, kept without a division
+    ring = np.empty((size, n_robots, 3))
+    kept = np.zeros(size, dtype=np.bool_)
+    z = np.empty(3 * n_robots)
+    pose = runs.follower0[b].copy()
+    wheel = np.zeros((F, 2))
+    cmd = np.zeros((F, 2))  # what each robot's firmware executes
+    hold = np.zeros((F, 2))  # the controller's last (saturated) command
+    held = np.zeros((F, 2))
+    sat = np.zeros(F, dtype=np.bool_)
+    neurons = np.zeros((F, 2, _NEURON_STATE))  # per follower and axis (0: x, 1: y)
+    for j in range(F):
+        for i in range(_E_PREV):  # w, P: the neurons' initial state
+            neurons[j, 0, i] = runs.neuron_x[b, j, i]
+            neurons[j, 1, i] = runs.neuron_y[b, j, i]
+    wmx = np.zeros((F, 2, 2))
+    for k in range(n_steps):
+        # 1. the camera exposes the true poses at t_k and delivers the frame exposed latency frames ago
+        kk = np.uint64(k)
+        for m in range(3 * n_robots):
+            z[m] = normal(key, draw_index(kk, per_frame, np.uint64(m)))
+        for r in range(n_robots):
+            for c in range(3):
+                true_rc = steps.leader_pose[k, lt, c] if r == 0 else pose[r - 1, c]
+                ring[slot, r, c] = true_rc + sigma[r, c] * z[3 * r + c]
+            ring[slot, r, 2] = wrap_heading(ring[slot, r, 2])
+        kept[slot] = kept_frame(key, kk, per_frame, camera.drop[b])
+        read = slot + 1 if slot + 1 < size else 0  # the frame exposed latency = size - 1 frames ago
+        valid = k >= latency and kept[read]
+        # 2.-3. on a delivered frame, the controller; every robot otherwise keeps its command
+        if valid:
+            for j in range(F):  # a follower's feedforward is the command its leader held so far
+                held[j, 0], held[j, 1] = hold[j, 0], hold[j, 1]
             for j in range(F):
-                sat_out[b, k, j] = sat[j]
                 q = parents[j]
-                if q == 0:  # the shared leader's cos and sin, computed once per step
-                    xr, yr, tr = rotated_components(leader_cs[k, lt, 0], leader_cs[k, lt, 1], lx, ly, lth,
-                                                    pose[j, 0], pose[j, 1], pose[j, 2])
-                else:
-                    xr, yr, tr = relative_components(pose[q - 1, 0], pose[q - 1, 1], pose[q - 1, 2],
-                                                     pose[j, 0], pose[j, 1], pose[j, 2])
+                xr, yr, tr = relative_components(ring[read, q, 0], ring[read, q, 1], ring[read, q, 2],
+                                                 ring[read, j + 1, 0], ring[read, j + 1, 1], ring[read, j + 1, 2])
                 xh, yh = offset_components(xr, yr, tr, d)
-                err_out[b, k, j] = np.hypot(refs[k, j, 0] - xh, refs[k, j, 1] - yh)
-                for a in range(2):
-                    for i in range(2):
-                        wmx[j, a, i] = np.maximum(wmx[j, a, i], st[j, a, i])
-            closest = np.inf
-            for r1 in range(n_robots):
-                for r2 in range(r1 + 1, n_robots):
-                    ax, ay = (lx, ly) if r1 == 0 else (pose[r1 - 1, 0], pose[r1 - 1, 1])
-                    closest = min(closest, np.hypot(ax - pose[r2 - 1, 0], ay - pose[r2 - 1, 1]))
-            mind_out[b, k] = closest
-            # 4. the followers move for one frame period with their commands held
-            for j in range(F):
-                pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1] = _advance(
-                    pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1], cmd[j, 0], cmd[j, 1],
-                    slip[k, j + 1, 0], slip[k, j + 1, 1], L, h, substeps, radius, separation)
-            slot = read
+                u_x = _neuron_step(neurons[j, 0], runs.neuron_x[b, j], steps.references[k, j, 0] - xh)
+                u_y = _neuron_step(neurons[j, 1], runs.neuron_y[b, j], steps.references[k, j, 1] - yh)
+                if q == 0:
+                    lv, lw = steps.path_cmd[k, 0], steps.path_cmd[k, 1]
+                else:
+                    lv, lw = held[q - 1, 0], held[q - 1, 1]
+                v_raw, w_raw = command_components(u_x, u_y, xr, yr, tr, lv, lw, d)
+                v, w, clipped = saturate_components(v_raw, w_raw, control.v_max, control.w_max)
+                hold[j, 0], hold[j, 1], sat[j] = v, w, clipped
+                cmd[j, 0], cmd[j, 1] = firmware_command(v, w, robot.resolution, robot.v_max, robot.w_max)
+        # metrics of the true poses (before the robots move, as the numpy loop records them)
+        out.valid[b, k] = valid
+        lx, ly, lth = steps.leader_pose[k, lt, 0], steps.leader_pose[k, lt, 1], steps.leader_pose[k, lt, 2]
         for j in range(F):
+            out.saturated[b, k, j] = sat[j]
+            q = parents[j]
+            if q == 0:  # the shared leader's cos and sin, computed once per step
+                xr, yr, tr = rotated_components(steps.leader_cs[k, lt, 0], steps.leader_cs[k, lt, 1], lx, ly, lth,
+                                                pose[j, 0], pose[j, 1], pose[j, 2])
+            else:
+                xr, yr, tr = relative_components(pose[q - 1, 0], pose[q - 1, 1], pose[q - 1, 2],
+                                                 pose[j, 0], pose[j, 1], pose[j, 2])
+            xh, yh = offset_components(xr, yr, tr, d)
+            out.error_norm[b, k, j] = np.hypot(steps.references[k, j, 0] - xh, steps.references[k, j, 1] - yh)
             for a in range(2):
                 for i in range(2):
-                    w_final[a, b, j, i] = st[j, a, i]
-                    w_max_out[a, b, j, i] = wmx[j, a, i]
+                    wmx[j, a, i] = np.maximum(wmx[j, a, i], neurons[j, a, _W + i])
+        closest = np.inf
+        for r1 in range(n_robots):
+            for r2 in range(r1 + 1, n_robots):
+                ax, ay = (lx, ly) if r1 == 0 else (pose[r1 - 1, 0], pose[r1 - 1, 1])
+                closest = min(closest, np.hypot(ax - pose[r2 - 1, 0], ay - pose[r2 - 1, 1]))
+        out.min_distance[b, k] = closest
+        # 4. the followers move for one frame period with their commands held
+        for j in range(F):
+            pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1] = _advance(
+                pose[j, 0], pose[j, 1], pose[j, 2], wheel[j, 0], wheel[j, 1], cmd[j, 0], cmd[j, 1],
+                steps.slip[k, j + 1, 0], steps.slip[k, j + 1, 1], L, robot)
+        slot = read
+    for j in range(F):
+        for a in range(2):
+            for i in range(2):
+                out.weights_final[a, b, j, i] = neurons[j, a, _W + i]
+                out.weights_max[a, b, j, i] = wmx[j, a, i]
+
+
+@_cached_jit(parallel=True)
+def _kernel(steps, robot, control, runs, camera, out):
+    """Every run, spread over the thread pool (:func:`_one_run`)."""
+    for b in numba.prange(runs.follower0.shape[0]):
+        _one_run(b, steps, robot, control, runs, camera, out)
 
 
 def _neuron_table(n: Any, B: int, F: int) -> np.ndarray:
@@ -340,8 +421,6 @@ def simulate_compiled(
     if not isinstance(camera, BatchModelCamera):
         raise ValueError("the compiled simulator needs the model camera (BatchModelCamera)")
     robot = robot or TurtleBot3Params()
-    dt = 1.0 / rate
-    n_steps = int(round(duration * rate))
     fol0 = np.ascontiguousarray(np.asarray(follower_initial, dtype=float))
     B, F = fol0.shape[:2]
     if camera.keys.shape[0] != B:
@@ -351,34 +430,23 @@ def simulate_compiled(
                                      dtype=float), (B,))
     taus, leader_of_run = np.unique(tau, return_inverse=True)
     lead0 = np.asarray(path.initial_pose if leader_initial is None else leader_initial, dtype=float)
-    times = np.arange(n_steps) * dt
-    # the inputs every run shares, precomputed: the path commands, references, slip, and the leader
-    path_cmd = np.empty((n_steps, 2))
-    refs = np.empty((n_steps, F, 2))
-    slips = np.zeros((n_steps, F + 1, 2))
-    for k, t in enumerate(times):
-        v_lead, w_lead = path.command(t)
-        path_cmd[k] = float(v_lead), float(w_lead)
-        refs[k] = np.broadcast_to(np.asarray(references(t) if references is not None else controller.reference, dtype=float), (F, 2))
-        if slip is not None:
-            slips[k] = np.asarray(slip(t), dtype=float)
-    h = dt / robot.substeps
-    lags = np.ascontiguousarray(np.stack(lag_factors(taus, h), axis=-1))  # per distinct wheel lag
-    track, leader_cs = _leader_tracks(lead0, path_cmd, slips, lags, h, robot.substeps, robot.wheel_radius,
-                                      robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max)
-    lag = lags[leader_of_run]
-    valid = np.zeros((B, n_steps), dtype=bool)
-    sat = np.zeros((B, n_steps, F), dtype=bool)
-    err = np.empty((B, n_steps, F))
-    mind = np.empty((B, n_steps))
-    w_final = np.empty((2, B, F, 2))
-    w_max = np.empty((2, B, F, 2))
+    inputs = control_inputs(path, duration, rate, F, controller.reference, references, slip)
+    n_steps = inputs.t.shape[0]
+    slips = np.zeros((n_steps, F + 1, 2)) if inputs.slip is None else inputs.slip
+    consts = Robot(inputs.dt / robot.substeps, robot.substeps, robot.wheel_radius, robot.wheel_separation,
+                   robot.command_resolution, robot.v_max, robot.w_max)
+    lags = np.ascontiguousarray(np.stack(lag_factors(taus, consts.h), axis=-1))  # per distinct wheel lag
+    track, leader_cs = _leader_tracks(lead0, inputs.path_cmd, slips, lags, consts)
+    steps = Steps(inputs.path_cmd, np.ascontiguousarray(inputs.references), slips, track, leader_cs)
+    limits = controller.params.limits
+    control = Control(par, controller.params.d, limits.v_max, limits.w_max)
+    runs = Runs(fol0, lags[leader_of_run], leader_of_run.astype(np.int64), _neuron_table(controller.neuron_x, B, F),
+                _neuron_table(controller.neuron_y, B, F))
+    cam = Camera(camera.keys, np.ascontiguousarray(camera.sigmas(F + 1)), camera.latency, camera.drop_probability)
+    out = Metrics(np.zeros((B, n_steps), dtype=bool), np.zeros((B, n_steps, F), dtype=bool), np.empty((B, n_steps, F)),
+                  np.empty((B, n_steps)), np.empty((2, B, F, 2)), np.empty((2, B, F, 2)))
     with numba.parallel_chunksize(256):  # threads take runs in chunks as they free up (a shared machine)
-        _kernel(track, leader_cs, leader_of_run.astype(np.int64), path_cmd, refs, slips, par, fol0, lag, h, robot.substeps,
-                robot.wheel_radius, robot.wheel_separation, robot.command_resolution, robot.v_max, robot.w_max,
-                controller.params.d, controller.params.limits.v_max, controller.params.limits.w_max,
-                _neuron_table(controller.neuron_x, B, F), _neuron_table(controller.neuron_y, B, F),
-                camera.keys, np.ascontiguousarray(camera.sigmas(F + 1)), camera.latency, camera.drop_probability,
-                valid, sat, err, mind, w_final, w_max)
-    return {"t": times, "valid": valid.T, "saturated": sat.transpose(1, 0, 2), "error_norm": err.transpose(1, 0, 2),
-            "min_distance": mind.T, "weights_final": w_final, "weights_max": w_max}
+        _kernel(steps, consts, control, runs, cam, out)
+    return {"t": inputs.t, "valid": out.valid.T, "saturated": out.saturated.transpose(1, 0, 2),
+            "error_norm": out.error_norm.transpose(1, 0, 2), "min_distance": out.min_distance.T,
+            "weights_final": out.weights_final, "weights_max": out.weights_max}

@@ -12,12 +12,14 @@ One control step per camera frame, at ``t_k = k / rate``:
 
 :func:`simulate` runs ``B`` independent runs in lockstep on arrays (batch axis first); each run has
 its own controller parameters, camera parameters and random streams, held by the controller and
-camera objects passed in. :func:`run_formation` is the single run: a batch of one.
+camera objects passed in. :func:`run_formation` is the single run: a batch of one. The compiled
+engine (:mod:`snpd.sim.compiled`) runs the same step, in the same order, for ``record="metrics"``;
+both take their per-step inputs from :func:`control_inputs`.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -26,7 +28,7 @@ from snpd.sim.measurement import ModelCamera
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 
-__all__ = ["Camera", "BatchCamera", "simulate", "run_formation", "METRIC_FIELDS"]
+__all__ = ["Camera", "BatchCamera", "ControlInputs", "control_inputs", "simulate", "run_formation", "METRIC_FIELDS"]
 
 
 class Camera(Protocol):
@@ -50,6 +52,42 @@ class _OneRunAsBatch:
     def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         meas, valid = self.camera.frame(true_poses[0])
         return np.asarray(meas, dtype=float)[None], np.asarray(valid, dtype=bool).reshape(1)
+
+
+class ControlInputs(NamedTuple):
+    """What every run of a batch is given at each control step ``k``."""
+
+    dt: float  # the control period, 1 / rate
+    t: np.ndarray  # (n,): t_k = k dt
+    path_cmd: np.ndarray  # (n, 2): the lead robot's path command (v, w) at t_k
+    references: np.ndarray  # (n, n_followers, 2): the followers' references at t_k
+    slip: np.ndarray | None  # (n, n_robots, 2): each robot's wheel slip (left, right) at t_k; None: no slip
+
+
+def control_inputs(
+    path: LeaderPath,
+    duration: float,
+    rate: float,
+    n_followers: int,
+    reference: Any,
+    references: Callable[[float], np.ndarray] | None = None,
+    slip: Callable[[float], np.ndarray] | None = None,
+) -> ControlInputs:
+    """The inputs of every control step of a run of ``duration`` s at ``rate`` Hz: the path
+    command, the references (``references(t)``, else the fixed ``reference``) and the slip."""
+    dt = 1.0 / rate
+    n_steps = int(round(duration * rate))
+    t = np.arange(n_steps) * dt
+    path_cmd = np.empty((n_steps, 2))
+    refs = np.empty((n_steps, n_followers, 2))
+    slips = None if slip is None else np.empty((n_steps, n_followers + 1, 2))
+    for k, tk in enumerate(t):
+        v_lead, w_lead = path.command(tk)
+        path_cmd[k] = float(v_lead), float(w_lead)
+        refs[k] = np.asarray(reference if references is None else references(tk), dtype=float)
+        if slips is not None:
+            slips[k] = np.asarray(slip(tk), dtype=float)
+    return ControlInputs(dt, t, path_cmd, refs, slips)
 
 
 # what record="metrics" keeps: enough for every metric of summary.json, at a fraction of the memory
@@ -113,10 +151,10 @@ def simulate(
     if record not in ("full", "metrics"):
         raise ValueError(f"record={record!r}: must be 'full' or 'metrics'")
     robot = robot or TurtleBot3Params()
-    dt = 1.0 / rate
-    n_steps = int(round(duration * rate))
     fol0 = np.asarray(follower_initial, dtype=float)
     B, F = fol0.shape[:2]
+    inputs = control_inputs(path, duration, rate, F, controller.reference, references, slip)
+    dt, n_steps = inputs.dt, inputs.t.shape[0]
     lead0 = np.broadcast_to(np.asarray(path.initial_pose if leader_initial is None else leader_initial, dtype=float), (B, 3))
     tau = None if wheel_time_constant is None else np.asarray(wheel_time_constant, dtype=float)
     leader = TurtleBot3(lead0.copy(), robot, tau)
@@ -128,7 +166,7 @@ def simulate(
     out = _allocate(record, n_steps, B, F)
     out["min_distance"] = np.empty((n_steps, B))
     pairs = np.triu_indices(F + 1, 1)
-    out["t"] = np.arange(n_steps) * dt
+    out["t"] = inputs.t
     full = record == "full"
     if not full:
         w_max = np.zeros((2, B, F, 2))
@@ -139,18 +177,17 @@ def simulate(
     started = np.zeros((B, 1), dtype=bool)
     last = None
     for k in range(n_steps):
-        t = k * dt
+        t = inputs.t[k]
         true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
         if getattr(camera, "uses_odometry", False):  # poses from each robot's own wheel odometry
             meas, valid = camera.frame(np.concatenate([leader.state.odom[:, None, :], followers.state.odom], axis=1))
         else:
             meas, valid = camera.frame(true)
-        v_lead, w_lead = path.command(t)
-        leader.command(v_lead, w_lead)
-        lead_cmd = np.array([float(v_lead), float(w_lead)])
+        lead_cmd = inputs.path_cmd[k]
+        leader.command(lead_cmd[0], lead_cmd[1])
         active = valid[:, None]
         if references is not None:
-            controller.reference = np.asarray(references(t), dtype=float)
+            controller.reference = inputs.references[k]
         ref = controller.reference
         if valid.any():
             # feedforward: the lead robot's path command, or the command a leading follower executes
@@ -191,10 +228,9 @@ def simulate(
             out["error_norm"][k] = np.hypot(ref[..., 0] - xh_t, ref[..., 1] - yh_t)
             np.maximum(w_max[0], controller.neuron_x.w, out=w_max[0])
             np.maximum(w_max[1], controller.neuron_y.w, out=w_max[1])
-        if slip is not None:
-            sl = np.asarray(slip(t), dtype=float)  # (n_robots, 2): left, right
-            leader.slip[:] = sl[0]
-            followers.slip[:] = sl[1:]
+        if inputs.slip is not None:
+            leader.slip[:] = inputs.slip[k, 0]
+            followers.slip[:] = inputs.slip[k, 1:]
         leader.advance(dt)
         followers.advance(dt)
     if not full:
