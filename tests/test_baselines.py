@@ -116,3 +116,17 @@ def test_unknown_keyword_and_nonfinite_error():
     with pytest.raises(NonFiniteInputError):
         n.step(float("nan"))
     assert np.array_equal(n.w_full, w)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: FixedPD(3.0, 1.0), lambda: FixedPD([1.0, 2.0], 0.5),
+    lambda: GradientNeuronPD(0.7, w0=(0.5, 0.1), lam=0.01, normalized=True, eps=1e-3),
+    lambda: SNPID(R=2e-3, eta=0.2, lam=0.0, P0=2 * np.eye(3), w0=(0.1, 0.0, 0.2), i_max=0.01),
+])
+def test_repr_round_trips(make):
+    n = make()
+    m = eval(repr(n), {"FixedPD": FixedPD, "GradientNeuronPD": GradientNeuronPD, "SNPID": SNPID})
+    assert repr(m) == repr(n)
+    for e in (0.2, 0.1, -0.05):  # and it is the same controller
+        assert np.array_equal(m.step(e), n.step(e))
+    assert np.array_equal(m.w_full, n.w_full) and np.array_equal(m.P_full, n.P_full)

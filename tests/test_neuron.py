@@ -242,16 +242,23 @@ def test_unregularized_weight_grows_without_bound_regularized_settles():
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), batch=st.integers(1, 6), steps=st.integers(1, 60))
 def test_batch_and_single_paths_agree_exactly(seed, batch, steps):
+    # an element outside `active` keeps its state exactly (and returns NaN): as if it had not stepped
     rng = np.random.default_rng(seed)
     errors = 0.3 * rng.standard_normal((steps, batch))
+    active = rng.random((steps, batch)) > 0.3
+    errors[~active] = np.nan  # ignored
     lam = rng.uniform(0, 0.01, batch)
     eta = rng.uniform(0.01, 0.5, batch)
     batched = SNPD(R=1e-3, eta=eta, lam=lam)
     singles = [SNPD(R=1e-3, eta=eta[b], lam=lam[b]) for b in range(batch)]
     for k in range(steps):
-        u = batched.step(errors[k])
+        u = batched.step(errors[k], active[k])
         for b, n in enumerate(singles):
-            assert n.step(errors[k, b]) == u[b]
+            if active[k, b]:
+                assert n.step(errors[k, b]) == u[b]
+            else:
+                assert np.isnan(u[b])
             np.testing.assert_array_equal(n.w, batched.w[b])
             np.testing.assert_array_equal(n.P, batched.P[b])
             np.testing.assert_array_equal(n.K, batched.K[b])
+            np.testing.assert_array_equal(n.x, batched.x[b])
