@@ -287,8 +287,8 @@ def _leader_tracks(lead0, path_cmd, slip, lags, robot):
 def _one_run(b, steps, robot, control, runs, camera, out):
     """Run ``b`` from start to end: the control step of :func:`snpd.sim.loop.simulate`, in its order.
 
-    Not inlined into the kernel's parallel loop: numba loses writes made there through a tuple of
-    arrays (``out``), and a call keeps them."""
+    A function of its own rather than the body of the kernel's parallel loop: there numba (0.68)
+    loses writes made through a tuple of arrays (``out``); through a call they arrive."""
     n_steps = steps.path_cmd.shape[0]
     F = runs.follower0.shape[1]
     n_robots = F + 1
@@ -437,7 +437,8 @@ def simulate_compiled(
                    robot.command_resolution, robot.v_max, robot.w_max)
     lags = np.ascontiguousarray(np.stack(lag_factors(taus, consts.h), axis=-1))  # per distinct wheel lag
     track, leader_cs = _leader_tracks(lead0, inputs.path_cmd, slips, lags, consts)
-    steps = Steps(inputs.path_cmd, np.ascontiguousarray(inputs.references), slips, track, leader_cs)
+    refs = np.ascontiguousarray(np.broadcast_to(inputs.references, (n_steps, F, 2)))
+    steps = Steps(inputs.path_cmd, refs, slips, track, leader_cs)
     limits = controller.params.limits
     control = Control(par, controller.params.d, limits.v_max, limits.w_max)
     runs = Runs(fol0, lags[leader_of_run], leader_of_run.astype(np.int64), _neuron_table(controller.neuron_x, B, F),

@@ -60,7 +60,7 @@ class ControlInputs(NamedTuple):
     dt: float  # the control period, 1 / rate
     t: np.ndarray  # (n,): t_k = k dt
     path_cmd: np.ndarray  # (n, 2): the lead robot's path command (v, w) at t_k
-    references: np.ndarray  # (n, n_followers, 2): the followers' references at t_k
+    references: np.ndarray  # (n, n_followers, 2): the followers' references at t_k (a read-only view if fixed)
     slip: np.ndarray | None  # (n, n_robots, 2): each robot's wheel slip (left, right) at t_k; None: no slip
 
 
@@ -74,17 +74,23 @@ def control_inputs(
     slip: Callable[[float], np.ndarray] | None = None,
 ) -> ControlInputs:
     """The inputs of every control step of a run of ``duration`` s at ``rate`` Hz: the path
-    command, the references (``references(t)``, else the fixed ``reference``) and the slip."""
+    command, the references (``references(t)``, else the fixed ``reference``, of any shape that
+    broadcasts against ``(n_followers, 2)``) and the slip."""
     dt = 1.0 / rate
     n_steps = int(round(duration * rate))
     t = np.arange(n_steps) * dt
     path_cmd = np.empty((n_steps, 2))
-    refs = np.empty((n_steps, n_followers, 2))
+    if references is None:
+        ref = np.asarray(reference, dtype=float)
+        refs = np.broadcast_to(ref, (n_steps,) + np.broadcast_shapes(ref.shape, (n_followers, 2)))
+    else:
+        refs = np.empty((n_steps, n_followers, 2))
     slips = None if slip is None else np.empty((n_steps, n_followers + 1, 2))
     for k, tk in enumerate(t):
         v_lead, w_lead = path.command(tk)
         path_cmd[k] = float(v_lead), float(w_lead)
-        refs[k] = np.asarray(reference if references is None else references(tk), dtype=float)
+        if references is not None:
+            refs[k] = np.asarray(references(tk), dtype=float)
         if slips is not None:
             slips[k] = np.asarray(slip(tk), dtype=float)
     return ControlInputs(dt, t, path_cmd, refs, slips)
