@@ -166,6 +166,10 @@ def param_repr(a: Any) -> str:
     return repr(float(a)) if np.ndim(a) == 0 else repr(np.asarray(a).tolist())
 
 
+def _broadcast(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    return a if a.shape == shape else np.broadcast_to(a, shape)  # the state has it after the first step
+
+
 class Neuron:
     """What every neuron controller of this package does between control steps.
 
@@ -221,10 +225,9 @@ class Neuron:
         if mask is not None:
             mask = np.broadcast_to(mask, batch)
             e_arr = np.where(mask, e_arr, 0.0)  # keeps the NaN of idle elements out of the arithmetic
-        e_arr = np.broadcast_to(e_arr, batch)
+        e_arr = _broadcast(e_arr, batch)
         e_prev = e_arr if self.e_prev is None else previous_error(e_arr, self.e_prev, self._started)
-        state = {name: np.broadcast_to(held[name], batch + held[name].shape[held[name].ndim - axes:])
-                 for name, axes in self._state}
+        state = {name: _broadcast(held[name], batch + held[name].shape[held[name].ndim - axes:]) for name, axes in self._state}
         u, nxt = self._advance(e_arr, e_prev, state)
         if mask is None:
             for name, _ in self._state:
@@ -234,7 +237,7 @@ class Neuron:
         else:
             for name, axes in self._state:
                 setattr(self, name, np.where(mask.reshape(batch + (1,) * axes), nxt[name], state[name]))
-            self.e_prev = np.where(mask, e_arr, np.broadcast_to(e_prev, batch))
+            self.e_prev = np.where(mask, e_arr, e_prev)
             self._started = mask | self._started
             u = np.where(mask, u, np.nan)
         self.k += 1
