@@ -227,7 +227,8 @@ class Neuron:
             e_arr = np.where(mask, e_arr, 0.0)  # keeps the NaN of idle elements out of the arithmetic
         e_arr = _broadcast(e_arr, batch)
         e_prev = e_arr if self.e_prev is None else previous_error(e_arr, self.e_prev, self._started)
-        state = {name: _broadcast(held[name], batch + held[name].shape[held[name].ndim - axes:]) for name, axes in self._state}
+        state = {name: _broadcast(held[name], batch + held[name].shape[held[name].ndim - axes:])
+                 for name, axes in self._state}
         u, nxt = self._advance(e_arr, e_prev, state)
         if mask is None:
             for name, _ in self._state:
