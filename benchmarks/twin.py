@@ -124,6 +124,8 @@ def profile(duration: float, seed: int) -> dict:
     n = len(out["t"])
 
     class Perfect:  # the loop alone: controller, robots, records
+        measures = "truth"
+
         def frame(self, p):
             return p.copy(), np.bool_(True)
 

@@ -10,7 +10,7 @@ from snpd.control.neuron import SNPD
 from snpd.errors import ParameterError
 from snpd.experiments.build import build_run, run_scenario, wire
 from snpd.experiments.config import scenario_from_dict
-from snpd.sim.measurement import BatchModelCamera, ModelCamera, OdometryPoses
+from snpd.sim.measurement import BatchNoisyPoses, NoisyPoses, OdometryPoses
 
 CHAIN = {
     "duration": 3.0,
@@ -60,9 +60,9 @@ def test_a_batch_is_wired_as_its_runs_one_by_one():
 
 def test_cameras_by_kind_and_by_batch():
     s = scenario_from_dict(CHAIN)
-    assert isinstance(build_run(s).camera, ModelCamera)
+    assert isinstance(build_run(s).camera, NoisyPoses)
     assert isinstance(build_run(replace(s, camera_kind="odometry")).camera, OdometryPoses)
-    assert isinstance(build_run([s, replace(s, seed=1)]).camera, BatchModelCamera)
+    assert isinstance(build_run([s, replace(s, seed=1)]).camera, BatchNoisyPoses)
     with pytest.raises(ParameterError) as e:
         build_run([replace(s, camera_kind="odometry")] * 2)
     assert e.value.name == "camera_kind"

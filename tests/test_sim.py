@@ -8,7 +8,7 @@ import pytest
 from snpd.checks import wrap_angle
 from snpd.errors import ParameterError
 from snpd.sim.loop import simulate
-from snpd.sim.measurement import CameraModelParams, ModelCamera, OdometryPoses
+from snpd.sim.measurement import MeasurementParams, NoisyPoses, OdometryPoses
 from snpd.sim.paths import Circle, CsvPath, FigureEight, Straight, VelocityProfile, Waypoints, make_path
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params, quantize, wheel_speeds
 
@@ -188,7 +188,7 @@ def test_bad_path_specs(make, name):
 
 
 def test_camera_latency_delivers_old_frames():
-    cam = ModelCamera(CameraModelParams(latency_frames=3, noise_xy=0.0, noise_theta=0.0, drop_probability=0.0),
+    cam = NoisyPoses(MeasurementParams(latency_frames=3, noise_xy=0.0, noise_theta=0.0, drop_probability=0.0),
                       np.random.default_rng(0))
     for k in range(10):
         meas, valid = cam.frame(np.array([[k, 0.0, 0.0], [k, 1.0, 0.0]]))
@@ -199,7 +199,7 @@ def test_camera_latency_delivers_old_frames():
 
 
 def test_camera_noise_and_drops_statistics():
-    cam = ModelCamera(CameraModelParams(latency_frames=0, noise_xy=(0.001, 0.004), noise_theta=0.01, drop_probability=0.1),
+    cam = NoisyPoses(MeasurementParams(latency_frames=0, noise_xy=(0.001, 0.004), noise_theta=0.01, drop_probability=0.1),
                       np.random.default_rng(7))
     true = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 3.1]])
     ms, vs = zip(*(cam.frame(true) for _ in range(20000)))
@@ -223,7 +223,7 @@ def test_camera_noise_and_drops_statistics():
 ])
 def test_camera_params_validated(kwargs, name):
     with pytest.raises(ParameterError) as info:
-        CameraModelParams(**kwargs)
+        MeasurementParams(**kwargs)
     assert info.value.name == name
 
 
@@ -259,7 +259,7 @@ def test_headings_wrap_to_the_design_range():
     for _ in range(200):
         r.advance(1 / 30)
         assert -math.pi < r.state.pose[2] <= math.pi
-    cam = ModelCamera(CameraModelParams(latency_frames=0, noise_xy=0.0, noise_theta=0.0, drop_probability=0.0),
+    cam = NoisyPoses(MeasurementParams(latency_frames=0, noise_xy=0.0, noise_theta=0.0, drop_probability=0.0),
                       np.random.default_rng(0))
     meas, valid = cam.frame(np.array([[0.0, 0.0, -math.pi], [0.0, 0.0, 3 * math.pi / 2]]))
     assert valid and meas[0, 2] == math.pi and meas[1, 2] == pytest.approx(-math.pi / 2, abs=1e-15)

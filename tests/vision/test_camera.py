@@ -12,19 +12,19 @@ from hypothesis import strategies as st
 
 from snpd.errors import ParameterError
 from snpd.checks import wrap_angle
-from snpd.vision import CameraModel, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix
+from snpd.vision import PinholeCamera, check_transform, invert_transform, look_at, matrix_to_planar, planar_to_matrix
 
 
 def test_defaults_are_the_papers_intrinsics():
     # Sec. 5: f = 623.71, Cu = 317.97864, Cv = 257.93234
-    cam = CameraModel()
+    cam = PinholeCamera()
     assert (cam.fx, cam.fy, cam.cx, cam.cy) == (623.71, 623.71, 317.97864, 257.93234)
     assert (cam.width, cam.height) == (640, 480)
 
 
 @pytest.mark.usefixtures("needs_opencv")
 def test_undistort_inverts_distort():
-    cam = CameraModel(distortion=(-0.05, 0.01, 0.001, -0.0005, 0.0))
+    cam = PinholeCamera(distortion=(-0.05, 0.01, 0.001, -0.0005, 0.0))
     rng = np.random.default_rng(0)
     xn = rng.uniform(-0.6, 0.6, (500, 2))
     uv = cam.normalized_to_pixels(xn)
@@ -35,7 +35,7 @@ def test_undistort_inverts_distort():
 def test_project_matches_opencv():
     import cv2
 
-    cam = CameraModel(distortion=(-0.05, 0.01, 0.001, -0.0005, 0.002))
+    cam = PinholeCamera(distortion=(-0.05, 0.01, 0.001, -0.0005, 0.002))
     P = np.array([[0.3, -0.2, 2.0], [-0.5, 0.4, 1.8], [0.0, 0.0, 2.2]])
     ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), cam.K, cam.dist)
     np.testing.assert_allclose(cam.project(P), ref.reshape(-1, 2), atol=1e-9)
@@ -49,22 +49,22 @@ def test_camera_calibration_yaml(tmp_path):
             "distortion_coefficients": {"rows": 1, "cols": 5, "data": [-0.1, 0.02, 0.0, 0.0, 0.0]}}
     f = tmp_path / "ost.yaml"
     f.write_text(yaml.safe_dump(data))
-    cam = CameraModel.from_camera_info(str(f))
+    cam = PinholeCamera.from_camera_info(str(f))
     assert (cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height) == (600.0, 601.0, 321.5, 239.5, 640, 480)
     assert cam.distortion == (-0.1, 0.02, 0.0, 0.0, 0.0)
     # the CameraInfo message layout, and the round trip through camera_info()
-    again = CameraModel.from_camera_info(cam.camera_info())
+    again = PinholeCamera.from_camera_info(cam.camera_info())
     assert again == cam
     for k in ([600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0], [600.0, 0, 321.5, 0, 601.0, 239.5, 0, 0, float("nan")]):
         with pytest.raises(ParameterError, match=r"camera_info\.k"):
-            CameraModel.from_camera_info({"width": 640, "height": 480, "k": k})
+            PinholeCamera.from_camera_info({"width": 640, "height": 480, "k": k})
 
 
 def test_project_config_keys():
-    cam = CameraModel.from_config({"fx": 500, "cx": 320, "cy": 240, "width": 640, "height": 480})
+    cam = PinholeCamera.from_config({"fx": 500, "cx": 320, "cy": 240, "width": 640, "height": 480})
     assert cam.fy == 500
     with pytest.raises(ParameterError, match=r"camera\.fz"):
-        CameraModel.from_config({"fz": 500})
+        PinholeCamera.from_config({"fz": 500})
 
 
 @pytest.mark.parametrize("kw,name", [({"fx": 0}, "camera.fx"), ({"fy": -1}, "camera.fy"), ({"cx": float("nan")}, "camera.cx"),
@@ -75,7 +75,7 @@ def test_project_config_keys():
                                      ({"distortion": [0.0, 0.0, 0.0, True]}, "camera.distortion")])
 def test_bad_intrinsics_name_the_key(kw, name):
     with pytest.raises(ParameterError) as e:
-        CameraModel.from_config(kw)
+        PinholeCamera.from_config(kw)
     assert e.value.name == name and name in str(e.value)
 
 
@@ -122,7 +122,7 @@ def test_planar_round_trip_and_wrap(x, y, th):
 @pytest.mark.usefixtures("needs_opencv")
 def test_undistort_agrees_with_the_numpy_fixed_point(dist):
     # cv2.undistortPoints (fast path) and the same fixed-point inversion written in numpy
-    cam = CameraModel(distortion=dist)
+    cam = PinholeCamera(distortion=dist)
     rng = np.random.default_rng(1)
     uv = np.column_stack([rng.uniform(-20, 660, 400), rng.uniform(-20, 500, 400)]).reshape(20, 20, 2)
     np.testing.assert_allclose(cam.undistort_pixels(uv), cam._undistort_fixed_point(uv, 60), atol=1e-10)

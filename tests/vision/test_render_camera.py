@@ -1,4 +1,4 @@
-"""The camera-in-the-loop twin: ModelCamera's interface, latency, drops, motion blur, the work per
+"""The camera-in-the-loop twin: NoisyPoses's interface, latency, drops, motion blur, the work per
 frame, the options, the loop."""
 
 from __future__ import annotations

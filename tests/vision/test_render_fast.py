@@ -15,7 +15,7 @@ from snpd.errors import ParameterError  # noqa: E402
 from snpd.sim.render.options import RenderOptions  # noqa: E402
 from snpd.sim.render.scene import OverheadRenderer  # noqa: E402
 from snpd.sim.render.sensor import Sensor  # noqa: E402
-from snpd.vision import CameraModel, RobotTag  # noqa: E402
+from snpd.vision import PinholeCamera, RobotTag  # noqa: E402
 
 
 def scenes(n: int, rng: np.random.Generator, count: int):
@@ -33,8 +33,8 @@ def scenes(n: int, rng: np.random.Generator, count: int):
 @pytest.mark.parametrize("n, options", [
     (2, None), (5, None),
     (3, RenderOptions(camera_height=3.0, center=(0.0, 0.55))),
-    (2, RenderOptions(blur_sigma=0.0, camera=CameraModel())),           # no blur, no distortion
-    (2, RenderOptions(blur_sigma=1.3, camera=CameraModel(distortion=(-0.2, 0.05, 0.001, 0.0, 0.0)))),
+    (2, RenderOptions(blur_sigma=0.0, camera=PinholeCamera())),           # no blur, no distortion
+    (2, RenderOptions(blur_sigma=1.3, camera=PinholeCamera(distortion=(-0.2, 0.05, 0.001, 0.0, 0.0)))),
 ])
 def test_region_renderer_equals_whole_frame_renderer(n, options):
     r = OverheadRenderer(n, options, np.random.default_rng(1))

@@ -19,10 +19,13 @@ def _cmd_bringup(args: argparse.Namespace) -> int:
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from snpd.ros.analyze import analyze
 
+    from snpd.report.keys import last_key
+
     s = analyze(args.bag, args.out, args.config)
+    last = last_key(s)
     lat = s["recording"]["latency"]
     print(f"snpd analyze: {args.bag} -> {args.out}: final error {s['final_error_m']:.4f} m ({s['error_source']}), "
-          f"RMS last 10 s {s['rms_error_m']['last_10s']:.4f} m"
+          f"RMS {last.replace('_', ' ')[:-1]} s {s['rms_error_m'][last]:.4f} m"
           + (f", pose->cmd_vel latency median {1e3 * lat['median_s']:.1f} ms, p99 {1e3 * lat['p99_s']:.1f} ms" if lat.get("samples") else "")
           + (f", image->cmd_vel median {1e3 * lat['image']['median_s']:.1f} ms, p99 {1e3 * lat['image']['p99_s']:.1f} ms"
              if lat.get("image", {}).get("samples") else ""))

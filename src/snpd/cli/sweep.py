@@ -14,6 +14,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from snpd.errors import ParameterError
     from snpd.experiments.sweep import PRESETS, expand, load_sweep, run_sweep
     from snpd.report.sweep_figures import plot_sweep
+    from snpd.report.keys import sweep_last_key
     from snpd.report.tables import aggregate, read_results, write_aggregate
 
     if (args.config is None) == (args.preset is None):
@@ -45,8 +46,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     agg = aggregate(params, rows)
     write_aggregate(agg, out / "summary.csv")
     figs = plot_sweep(agg, params, out, scenarios[0].duration)
-    cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", "saturation_last_10s_mean"]
-    heads = [c.rsplit(".", 1)[-1] for c in params] + ["runs", "failed", "t_fail (med)", "w1_x (mean)", "sat. last 10 s"]
+    last = sweep_last_key(k[:-len("_mean")] for k in agg[0] if k.endswith("_mean"))
+    cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", f"saturation_{last}_mean"]
+    heads = [c.rsplit(".", 1)[-1] for c in params] + ["runs", "failed", "t_fail (med)", "w1_x (mean)",
+                                                      f"sat. {last.replace('_', ' ')[:-1]} s"]
     width = max(12, *(len(h) for h in heads))
     print("  ".join(f"{h:>{width}}" for h in heads))
     for row in agg:

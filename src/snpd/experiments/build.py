@@ -19,7 +19,7 @@ from snpd.control.neuron import SNPD
 from snpd.control.shapes import Formation, ReferenceSchedule, formation_from_spec
 from snpd.errors import ParameterError
 from snpd.sim.loop import run_formation, simulate
-from snpd.sim.measurement import BatchModelCamera, ModelCamera, OdometryPoses
+from snpd.sim.measurement import BatchNoisyPoses, NoisyPoses, OdometryPoses
 from snpd.sim.paths import LeaderPath, make_path
 
 if TYPE_CHECKING:
@@ -89,7 +89,7 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
     """The camera of one run: the noise model, wheel odometry, or rendered frames through the
     AprilTag pipeline."""
     if s.camera_kind == "model":
-        return ModelCamera(s.camera, rng)
+        return NoisyPoses(s.camera, rng)
     if s.camera_kind == "odometry":
         return OdometryPoses(latency_frames=1)
     try:
@@ -170,7 +170,7 @@ class Run:
     ``Run`` simulates once."""
 
     wiring: Wiring
-    camera: Any  # one run's camera, or a BatchModelCamera
+    camera: Any  # one run's camera, or a BatchNoisyPoses
     controller: FormationController
     scenario: Scenario  # the (first) scenario: duration, rates, robot
     single: bool  # built from one Scenario: series without a run axis
@@ -215,7 +215,7 @@ def build_run(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | N
     elif s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
     else:
-        camera = BatchModelCamera([s.camera for s in group], [np.random.default_rng(s.seed) for s in group])
+        camera = BatchNoisyPoses([s.camera for s in group], [np.random.default_rng(s.seed) for s in group])
     if callable(neurons):
         neurons = neurons()
     if neurons is None and not single:

@@ -38,9 +38,10 @@ from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
 from snpd.experiments.config import dump_yaml
 from snpd.errors import ParameterError
 from snpd.experiments.build import build_run
-from snpd.experiments.metrics import summarize
+from snpd.experiments.metrics import follower_metrics, summarize
 from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
+from snpd.report.keys import last_key, window_key
 from snpd.report.statistics import t_quantile
 
 __all__ = [
@@ -131,6 +132,15 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | N
     return float(t[above[-1] + 1])
 
 
+def _rms_last_10s(summary: dict[str, Any], series: dict[str, np.ndarray], err: np.ndarray, s: Scenario) -> float | None:
+    """The table's RMS error over the last 10 s: the summary's, unless ``metrics.last_window`` is another."""
+    if last_key(summary) == window_key(10.0):
+        return summary["rms_error_m"][window_key(10.0)]
+    ten = replace(s.metrics, last_window=10.0)
+    one = follower_metrics(series["t"], err, series["saturated"][:, 0], np.zeros((2, 2)), np.zeros((2, 2)), ten, s.camera.rate)
+    return one["rms_error_m"][window_key(10.0)]
+
+
 def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
     """``(metrics of the table, summary of snpd.experiments.metrics.summarize)`` of one run (first follower)."""
     summary = summarize(series, s)
@@ -141,7 +151,7 @@ def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, A
     late = t >= min(10.0, t[-1])
     m = {
         "rms_all": summary["rms_error_m"]["all"],
-        "rms_last_10s": summary["rms_error_m"]["last_10s"],
+        "rms_last_10s": _rms_last_10s(summary, series, err, s),
         "max_after_10s": float(np.max(err[late])),
         "settling_time": settling_time(t, err, s.metrics.converged_error),
         "saturation": summary["saturation_fraction"]["all"],

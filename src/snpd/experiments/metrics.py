@@ -10,6 +10,7 @@ import numpy as np
 from snpd.checks import positive
 from snpd.errors import ParameterError
 from snpd.experiments.build import formation_of
+from snpd.report.keys import window_key
 
 if TYPE_CHECKING:
     from snpd.experiments.scenario import Scenario
@@ -64,19 +65,20 @@ def follower_metrics_many(
     """:func:`follower_metrics` of many runs of one follower at once (rows of ``err``, ``sat``:
     ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
     out: list[dict[str, Any]] = []
-    last = t >= t[-1] - m.last_window + 0.5 / rate
+    in_last = t >= t[-1] - m.last_window + 0.5 / rate
+    last = window_key(m.last_window)  # the keys say how long the window is (last_10s by default)
     n = err.shape[1]
     for start in range(0, err.shape[0], block):
         e = np.ascontiguousarray(err[start:start + block], dtype=float)
         sa = np.ascontiguousarray(sat[start:start + block], dtype=bool)
         ok = np.isfinite(e)
         e = np.where(ok, e, 0.0)  # gaps add nothing to the sums and are not counted
-        n_all, n_last = np.sum(ok, axis=1), np.sum(ok[:, last], axis=1)
+        n_all, n_last = np.sum(ok, axis=1), np.sum(ok[:, in_last], axis=1)
         rms_all = np.sqrt(_row_sums(e ** 2) / np.maximum(n_all, 1))
-        rms_last = np.sqrt(_row_sums(e[:, last] ** 2) / np.maximum(n_last, 1))
-        max_last = np.max(np.where(ok[:, last], e[:, last], -np.inf), axis=1)
+        rms_last = np.sqrt(_row_sums(e[:, in_last] ** 2) / np.maximum(n_last, 1))
+        max_last = np.max(np.where(ok[:, in_last], e[:, in_last], -np.inf), axis=1)
         final = e[np.arange(e.shape[0]), n - 1 - np.argmax(ok[:, ::-1], axis=1)]
-        sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, last], axis=1)
+        sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, in_last], axis=1)
         fail = failure_times(t, e, sa, m, rate)
         for i in range(e.shape[0]):
             wf, wm = np.asarray(weights_final[start + i], dtype=float), np.asarray(weights_max[start + i], dtype=float)
@@ -84,10 +86,10 @@ def follower_metrics_many(
                 "final_weights": {"x": [float(v) for v in wf[0]], "y": [float(v) for v in wf[1]]},
                 "max_weights": {"x": [float(v) for v in wm[0]], "y": [float(v) for v in wm[1]]},
                 "rms_error_m": {"all": float(rms_all[i]) if n_all[i] else None,
-                                "last_10s": float(rms_last[i]) if n_last[i] else None},
-                "max_error_m_last_10s": float(max_last[i]) if n_last[i] else None,
+                                last: float(rms_last[i]) if n_last[i] else None},
+                f"max_error_m_{last}": float(max_last[i]) if n_last[i] else None,
                 "final_error_m": float(final[i]) if n_all[i] else None,
-                "saturation_fraction": {"all": float(sat_all[i]), "last_10s": float(sat_last[i])},
+                "saturation_fraction": {"all": float(sat_all[i]), last: float(sat_last[i])},
                 "failure_time_s": fail[i],
             })
     return out
@@ -126,6 +128,7 @@ def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, val
         out["min_distance_m"] = float(np.nanmin(min_distance))
     out.update(
         error_source="ground_truth" if truth else "measured",
+        last_window_s=float(s.metrics.last_window),
         duration_s=float(t[-1] + 1.0 / s.camera.rate),
         frames_valid_fraction=float(np.mean(valid)),
         lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},

@@ -16,7 +16,7 @@ from snpd.errors import ParameterError
 from snpd.experiments.build import formation_of, schedule_of
 from snpd.experiments.config import load
 from snpd.experiments.metrics import Metrics
-from snpd.sim.measurement import CameraModelParams
+from snpd.sim.measurement import MeasurementParams
 from snpd.sim.paths import Circle, PathSpec
 from snpd.sim.turtlebot3 import TurtleBot3Params
 from snpd.vision.camera import check_transform
@@ -124,7 +124,7 @@ class Scenario:
     seed: int = 0
     controller: ControllerParams = field(default_factory=ControllerParams)
     robot: TurtleBot3Params = field(default_factory=TurtleBot3Params)
-    camera: CameraModelParams = field(default_factory=CameraModelParams)
+    camera: MeasurementParams = field(default_factory=MeasurementParams)
     camera_kind: str = "model"
     path: PathSpec = field(default_factory=Circle)
     follower_initial: tuple[float, float, float] | tuple[tuple[float, float, float], ...] = (-0.9, 0.2, 0.0)

@@ -45,8 +45,9 @@ from snpd.checks import integer
 from snpd.experiments.config import ConfigError, load, merge, read_config_file, scenario_from_dict
 from snpd.errors import ParameterError
 from snpd.experiments.scenario import Scenario
+from snpd.report.keys import DEFAULT_WINDOW, last_key, window_key
 
-__all__ = ["SweepSpec", "RandomPoints", "Distribution", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "flatten_summary"]
+__all__ = ["SweepSpec", "RandomPoints", "Distribution", "Run", "load_sweep", "expand", "run_sweep", "PRESETS", "METRIC_COLUMNS", "metric_columns", "flatten_summary"]
 
 # the preset of the README: where does the unregularized controller fail, and how much lambda is
 # enough? Noise levels are the measured rendered-camera noise times 1, 2 and 4; 120 s so that a
@@ -62,12 +63,17 @@ PRESETS: dict[str, dict[str, Any]] = {
     }
 }
 
-METRIC_COLUMNS = (
-    "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
-    "rms_error_all_m", "rms_error_last_10s_m", "max_error_last_10s_m", "final_error_m",
-    "saturation_all", "saturation_last_10s", "failure_time_s", "failed", "frames_valid_fraction",
-    "min_distance_m",
-)
+def metric_columns(last: str = window_key(DEFAULT_WINDOW)) -> tuple[str, ...]:
+    """results.csv's metric columns; ``last`` is the windowed key (snpd.report.keys: ``last_10s``)."""
+    return (
+        "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
+        "rms_error_all_m", f"rms_error_{last}_m", f"max_error_{last}_m", "final_error_m",
+        "saturation_all", f"saturation_{last}", "failure_time_s", "failed", "frames_valid_fraction",
+        "min_distance_m",
+    )
+
+
+METRIC_COLUMNS = metric_columns()  # with the default 10 s window
 
 
 @dataclass(frozen=True)
@@ -243,15 +249,17 @@ def expand(spec: SweepSpec) -> tuple[list[Run], list[Scenario]]:
 
 
 def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
+    """A run summary as one results.csv row (:func:`metric_columns` of its window)."""
     fw, mw = summary["final_weights"], summary["max_weights"]
     ft = summary["failure_time_s"]
+    last = last_key(summary)
     return {
         "final_w1_x": fw["x"][0], "final_w2_x": fw["x"][1], "final_w1_y": fw["y"][0], "final_w2_y": fw["y"][1],
         "max_w1_x": mw["x"][0], "max_w1_y": mw["y"][0],
-        "rms_error_all_m": summary["rms_error_m"]["all"], "rms_error_last_10s_m": summary["rms_error_m"]["last_10s"],
-        "max_error_last_10s_m": summary["max_error_m_last_10s"], "final_error_m": summary["final_error_m"],
+        "rms_error_all_m": summary["rms_error_m"]["all"], f"rms_error_{last}_m": summary["rms_error_m"][last],
+        f"max_error_{last}_m": summary[f"max_error_m_{last}"], "final_error_m": summary["final_error_m"],
         "saturation_all": summary["saturation_fraction"]["all"],
-        "saturation_last_10s": summary["saturation_fraction"]["last_10s"],
+        f"saturation_{last}": summary["saturation_fraction"][last],
         "failure_time_s": ft, "failed": int(ft is not None), "frames_valid_fraction": summary["frames_valid_fraction"],
         "min_distance_m": summary.get("min_distance_m"),
     }
@@ -262,13 +270,16 @@ def run_chunk(scenarios: Sequence[Scenario], engine: str = "auto") -> list[dict[
     return [flatten_summary(s) for s in run_batch(scenarios, engine=engine)]
 
 
-def _columns(runs: Sequence[Run]) -> list[str]:
+def _columns(runs: Sequence[Run], scenarios: Sequence[Scenario]) -> list[str]:
     point_cols: list[str] = []
     for r in runs:
         for k in r.point:
             if k not in point_cols:
                 point_cols.append(k)
-    return ["run_id", "seed", *point_cols, *METRIC_COLUMNS]
+    windows = sorted({s.metrics.last_window for s in scenarios})
+    if len(windows) > 1:  # results.csv has one column per metric
+        raise ConfigError("metrics.last_window", windows, "must be the same for every run of a sweep")
+    return ["run_id", "seed", *point_cols, *metric_columns(window_key(windows[0]))]
 
 
 def _read_done(path: Path) -> set[int]:
@@ -321,6 +332,7 @@ def run_sweep(
     different sweep in ``out_dir``.
     """
     runs, scenarios = expanded or expand(spec)
+    cols = _columns(runs, scenarios)  # checked before anything is written
     try:  # decided (and checked) before anything is written
         engine = resolve_engine(engine, control_steps(scenarios))
     except ParameterError as exc:
@@ -338,7 +350,6 @@ def run_sweep(
     spec_file.write_text(yaml.safe_dump(json.loads(json.dumps(stored)), sort_keys=False))
     done = _read_done(results)
     todo = [i for i in range(len(runs)) if i not in done]
-    cols = _columns(runs)
     new_file = not results.exists()
     fh = results.open("a", newline="")
     writer = csv.DictWriter(fh, fieldnames=cols)

@@ -14,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from snpd.report.keys import sweep_last_key  # noqa: E402
+
 __all__ = ["plot_sweep"]
 
 
@@ -74,9 +76,11 @@ def plot_sweep(agg: Sequence[dict[str, Any]], params: Sequence[str], out_dir: st
     fig.suptitle("Where the SNPD fails")
     paths.append(_save(fig, out_dir / f"failure_vs_{_slug(x)}.png"))
 
+    last = sweep_last_key(k[:-len("_mean")] for k in agg[0] if k.endswith("_mean"))
+    span = last[len("last_"):-1]
     for metric, ylabel, log in (("final_w1_x", "final $w_1$ of the $u_x$ neuron", True),
-                                ("saturation_last_10s", "saturated share of the last 10 s", False),
-                                ("rms_error_last_10s_m", "RMS error, last 10 s [m]", True)):
+                                (f"saturation_{last}", f"saturated share of the last {span} s", False),
+                                (f"rms_error_{last}_m", f"RMS error, last {span} s [m]", True)):
         fig, ax = plt.subplots(figsize=(6.5, 4.2))
         for i, (label, rows) in enumerate(_series(agg, params, x)):
             xv = np.array([r[x] for r in rows])

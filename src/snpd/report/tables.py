@@ -14,11 +14,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from snpd.report.keys import DEFAULT_WINDOW, last_key, sweep_last_key, window_key
 from snpd.report.statistics import mean_ci
 
 __all__ = ["comparison_table", "read_results", "aggregate", "write_aggregate", "MEAN_METRICS"]
 
-MEAN_METRICS = ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_last_10s_m", "saturation_last_10s", "saturation_all")
+# the per-point means of a sweep; {last} is the sweep's windowed key (snpd.report.keys)
+MEAN_METRICS = ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_{last}_m", "saturation_{last}", "saturation_all")
 FIRST_METRIC = "final_w1_x"
 
 
@@ -30,20 +32,23 @@ def _fmt(v: Any, spec: str = ".4f") -> str:
 
 def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
     """A short plain-text table of the key metrics, one column per variant."""
+    first = next(iter(summaries.values()))
+    last = last_key(first)  # the variants of one table share their metrics window
+    span = f"last {first.get('last_window_s', DEFAULT_WINDOW):g} s"
     rows = [
         ("final w1 (x, y)", lambda s: f"{s['final_weights']['x'][0]:.2f}, {s['final_weights']['y'][0]:.2f}"),
         ("final w2 (x, y)", lambda s: f"{s['final_weights']['x'][1]:.3f}, {s['final_weights']['y'][1]:.3f}"),
         ("RMS error, all [m]", lambda s: _fmt(s["rms_error_m"]["all"])),
-        ("RMS error, last 10 s [m]", lambda s: _fmt(s["rms_error_m"]["last_10s"])),
-        ("max error, last 10 s [m]", lambda s: _fmt(s["max_error_m_last_10s"])),
+        (f"RMS error, {span} [m]", lambda s: _fmt(s["rms_error_m"][last])),
+        (f"max error, {span} [m]", lambda s: _fmt(s[f"max_error_m_{last}"])),
         ("saturated, all", lambda s: f"{100 * s['saturation_fraction']['all']:.1f} %"),
-        ("saturated, last 10 s", lambda s: f"{100 * s['saturation_fraction']['last_10s']:.1f} %"),
+        (f"saturated, {span}", lambda s: f"{100 * s['saturation_fraction'][last]:.1f} %"),
         ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
     ]
     # with several followers the rows above are follower 1's
     if any(len(sm.get("followers", [])) > 1 for sm in summaries.values()):
         rows += [
-            ("worst follower RMS, last 10 s [m]", lambda s: _fmt(max(f["rms_error_m"]["last_10s"] or 0.0 for f in s["followers"]))),
+            (f"worst follower RMS, {span} [m]", lambda s: _fmt(max(f["rms_error_m"][last] or 0.0 for f in s["followers"]))),
             ("followers that fail", lambda s: f"{sum(f['failure_time_s'] is not None for f in s['followers'])} of {len(s['followers'])}"),
             ("closest robots [m]", lambda s: _fmt(s.get("min_distance_m"), ".3f")),
         ]
@@ -71,6 +76,7 @@ def read_results(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
 
 
 def aggregate(params: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    last = sweep_last_key(rows[0]) if rows else window_key(DEFAULT_WINDOW)
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault(tuple(r[p] for p in params), []).append(r)
@@ -84,7 +90,7 @@ def aggregate(params: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[dic
                    failure_time_median_s=float(np.median(ft)) if ft.size else None,
                    failure_time_q25_s=float(np.quantile(ft, 0.25)) if ft.size else None,
                    failure_time_q75_s=float(np.quantile(ft, 0.75)) if ft.size else None)
-        for m in MEAN_METRICS:
+        for m in (name.format(last=last) for name in MEAN_METRICS):
             row[f"{m}_mean"], row[f"{m}_ci95"] = mean_ci([r[m] for r in g if r[m] is not None])
         out.append(row)
     return out

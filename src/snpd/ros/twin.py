@@ -7,7 +7,7 @@ odometry). Like the real robot it has no command timeout. Publishes per robot:
 * ``/<robot>/odom`` (nav_msgs/Odometry from the wheel encoders) at ``ros.odom_rate``;
 * ``/<robot>/ground_truth`` (PoseStamped, frame ``world``) every camera frame, stamped at exposure;
 * camera, by ``camera_kind``: ``model`` — ``/<robot>/pose`` straight from
-  :class:`snpd.sim.measurement.ModelCamera` (noise, ``latency_frames`` delay, dropped frames),
+  :class:`snpd.sim.measurement.NoisyPoses` (noise, ``latency_frames`` delay, dropped frames),
   stamped with the exposure time, standing in for camera + localizer; ``render`` —
   ``/camera/image_raw`` (mono8, or rgb8 for colour frames; sensor-data QoS) + ``/camera/camera_info``
   from the ``ros.renderer`` plug-in (default :func:`snpd.ros.vision_plugins.make_render`)
@@ -35,7 +35,7 @@ from snpd.checks import wrap_angle
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, load_factory, run_node
 from snpd.experiments.build import wire
-from snpd.sim.measurement import ModelCamera
+from snpd.sim.measurement import NoisyPoses
 from snpd.sim.turtlebot3 import TurtleBot3, body_velocity
 
 __all__ = ["TwinNode", "initial_poses", "main"]
@@ -64,7 +64,7 @@ class TwinNode(SnpdNode):
         self.truth_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/ground_truth", qos) for n in self.names}
         self.camera_kind = s.camera_kind
         if self.camera_kind == "model":
-            self.camera = ModelCamera(s.camera, np.random.default_rng(s.seed))
+            self.camera = NoisyPoses(s.camera, np.random.default_rng(s.seed))
             self.exposures: deque[float] = deque()
             self.pose_pub = {n: self.create_publisher(cv.PoseStamped, f"/{n}/pose", qos) for n in self.names}
         else:

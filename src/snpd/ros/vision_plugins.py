@@ -45,7 +45,7 @@ from snpd.ros.images import Intrinsics, intrinsics_from_fields
 from snpd.sim.render.options import RenderOptions
 from snpd.sim.render.scene import OverheadRenderer
 from snpd.vision import (
-    CameraModel, Localizer, RobotTag, TagDetector, calibrate_world_from_camera,
+    PinholeCamera, Localizer, RobotTag, TagDetector, calibrate_world_from_camera,
 )
 from snpd.vision.settings import VisionConfig, VisionSettings
 
@@ -76,7 +76,7 @@ def render_options(scenario: Any) -> RenderOptions:
     return dataclasses.replace(opts, center=c, reference_tag=ref, camera_height=r.camera_height)
 
 
-def _intrinsics(camera: CameraModel) -> Intrinsics:
+def _intrinsics(camera: PinholeCamera) -> Intrinsics:
     info = camera.camera_info()
     return intrinsics_from_fields(info["width"], info["height"], info["k"], info["d"], info["distortion_model"])
 
@@ -152,7 +152,7 @@ def _has_intrinsics(v: Mapping[str, Any]) -> bool:
     return isinstance(cam, Mapping) and any(k in cam for k in _INTRINSIC_KEYS)
 
 
-def _config(v: Mapping[str, Any], camera: CameraModel | None, base_dir: Any = None) -> VisionConfig:
+def _config(v: Mapping[str, Any], camera: PinholeCamera | None, base_dir: Any = None) -> VisionConfig:
     m = {k: x for k, x in v.items() if k != "_simulated_calibration"}
     if camera is not None:  # intrinsics from camera_info (or a placeholder to validate the rest)
         cam = dict(m.get("camera") or {})
@@ -170,14 +170,14 @@ def _config(v: Mapping[str, Any], camera: CameraModel | None, base_dir: Any = No
 def check_vision(vision: Mapping[str, Any] | None, scenario: Any, robots: Sequence[str], base_dir: Any = None) -> VisionConfig:
     """Validate the ``vision:`` section as the localizer will use it. Raises :class:`ConfigError` naming the key."""
     v = vision_mapping(scenario, robots, vision)
-    return _config(v, None if _has_intrinsics(v) else CameraModel(), base_dir)
+    return _config(v, None if _has_intrinsics(v) else PinholeCamera(), base_dir)
 
 
-def _camera_from_intrinsics(k: Intrinsics) -> CameraModel:
+def _camera_from_intrinsics(k: Intrinsics) -> PinholeCamera:
     d = tuple(k.distortion)
     if len(d) not in (0, 4, 5, 8):
         raise ValueError(f"camera_info distortion has {len(d)} coefficients; snpd.vision takes 4, 5 or 8 (plumb_bob, rational_polynomial)")
-    return CameraModel(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height, distortion=d, prefix="camera_info")
+    return PinholeCamera(fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, width=k.width, height=k.height, distortion=d, prefix="camera_info")
 
 
 class Locate:
@@ -192,10 +192,10 @@ class Locate:
                  log: Callable[[str], None] = print) -> None:
         self.vision, self.robots, self.base_dir, self.log = vision, tuple(robots), base_dir, log
         self.from_camera_info = not _has_intrinsics(vision)
-        self.cfg = _config(vision, CameraModel() if self.from_camera_info else None, base_dir)
+        self.cfg = _config(vision, PinholeCamera() if self.from_camera_info else None, base_dir)
         self.detector: TagDetector = self.cfg.make_detector()
         self.n_calibration = int(vision.get("calibration_frames", DEFAULT_CALIBRATION_FRAMES))
-        self.camera: CameraModel | None = None if self.from_camera_info else self.cfg.camera
+        self.camera: PinholeCamera | None = None if self.from_camera_info else self.cfg.camera
         self.world_from_camera: np.ndarray | None = self.cfg.world_from_camera
         self.localizer: Localizer | None = None
         self.calibration = None
@@ -211,7 +211,7 @@ class Locate:
         by_name = {r.name: r for r in self.cfg.robots}
         return [by_name[n] for n in self.robots]
 
-    def _ensure_camera(self, intrinsics: Intrinsics) -> CameraModel:
+    def _ensure_camera(self, intrinsics: Intrinsics) -> PinholeCamera:
         if self.camera is None:
             self.camera = _camera_from_intrinsics(intrinsics)
         elif (intrinsics.width, intrinsics.height) != (self.camera.width, self.camera.height):

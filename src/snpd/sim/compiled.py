@@ -46,7 +46,7 @@ from snpd.control.formation import (
 from snpd.control.neuron import ekf_components, input_components, pd_output, previous_error
 from snpd.sim import measurement, noise, turtlebot3
 from snpd.sim.loop import control_inputs
-from snpd.sim.measurement import BatchModelCamera, draw_index, draws_per_frame, kept_frame
+from snpd.sim.measurement import BatchNoisyPoses, draw_index, draws_per_frame, kept_frame
 from snpd.sim.noise import normal
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import (
@@ -207,7 +207,7 @@ class Runs(NamedTuple):
 
 
 class Camera(NamedTuple):
-    """The model camera of every run (:class:`~snpd.sim.measurement.BatchModelCamera`)."""
+    """The model camera of every run (:class:`~snpd.sim.measurement.BatchNoisyPoses`)."""
 
     keys: np.ndarray  # (B,): random stream keys
     sigma: np.ndarray  # (B, robot, 3): noise standard deviations
@@ -313,7 +313,7 @@ def _one_run(b, steps, robot, control, runs, camera, out):
         for i in range(_E_PREV):  # w, P: the neurons' initial state
             neurons[j, 0, i] = runs.neuron_x[b, j, i]
             neurons[j, 1, i] = runs.neuron_y[b, j, i]
-    wmx = np.zeros((F, 2, 2))
+    peak_w = np.zeros((F, 2, 2))
     for k in range(n_steps):
         # 1. the camera exposes the true poses at t_k and delivers the frame exposed latency frames ago
         kk = np.uint64(k)
@@ -362,7 +362,7 @@ def _one_run(b, steps, robot, control, runs, camera, out):
             out.error_norm[b, k, j] = np.hypot(steps.references[k, j, 0] - xh, steps.references[k, j, 1] - yh)
             for a in range(2):
                 for i in range(2):
-                    wmx[j, a, i] = np.maximum(wmx[j, a, i], neurons[j, a, _W + i])
+                    peak_w[j, a, i] = np.maximum(peak_w[j, a, i], neurons[j, a, _W + i])
         closest = np.inf
         for r1 in range(n_robots):
             for r2 in range(r1 + 1, n_robots):
@@ -379,7 +379,7 @@ def _one_run(b, steps, robot, control, runs, camera, out):
         for a in range(2):
             for i in range(2):
                 out.weights_final[a, b, j, i] = neurons[j, a, _W + i]
-                out.weights_max[a, b, j, i] = wmx[j, a, i]
+                out.weights_max[a, b, j, i] = peak_w[j, a, i]
 
 
 @_cached_jit(parallel=True)
@@ -403,7 +403,7 @@ def simulate_compiled(
     path: LeaderPath,
     follower_initial: Any,
     controller: FormationController,
-    camera: BatchModelCamera,
+    camera: BatchNoisyPoses,
     duration: float,
     rate: float,
     robot: TurtleBot3Params | None = None,
@@ -417,8 +417,8 @@ def simulate_compiled(
     (series with time first, then the run axis; views of run-major arrays)."""
     if controller.params.leader_velocity != "commanded":
         raise ValueError("the compiled simulator supports the commanded leader velocity only")
-    if not isinstance(camera, BatchModelCamera):
-        raise ValueError("the compiled simulator needs the model camera (BatchModelCamera)")
+    if not isinstance(camera, BatchNoisyPoses):
+        raise ValueError("the compiled simulator needs the model camera (BatchNoisyPoses)")
     robot = robot or TurtleBot3Params()
     fol0 = np.ascontiguousarray(np.asarray(follower_initial, dtype=float))
     B, F = fol0.shape[:2]

@@ -25,30 +25,47 @@ import numpy as np
 
 from snpd.checks import choice
 from snpd.control.formation import FormationController, offset_point, relative_pose
-from snpd.sim.measurement import ModelCamera
+from snpd.sim.measurement import NoisyPoses
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 
-__all__ = ["Camera", "BatchCamera", "ControlInputs", "control_inputs", "simulate", "run_formation", "METRIC_FIELDS"]
+__all__ = ["PoseSource", "BatchPoseSource", "measured_poses", "MEASURES", "ControlInputs", "control_inputs", "simulate", "run_formation", "METRIC_FIELDS"]
 
 
-class Camera(Protocol):
-    """One run: ``frame(true (n_robots, 3)) -> (measured (n_robots, 3), valid bool)``."""
+class PoseSource(Protocol):
+    """Where one run's measured poses come from: ``frame(poses (n_robots, 3)) -> (measured (n_robots,
+    3), valid bool)``, once per camera frame. ``measures`` says which poses the loop hands it:
+    ``"truth"`` (a camera: the noise model, the rendered camera) or ``"odometry"`` (each robot's
+    encoder odometry, :class:`snpd.sim.measurement.OdometryPoses`)."""
 
-    def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    measures: str
+
+    def frame(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-class BatchCamera(Protocol):
-    """``B`` runs: ``frame(true (B, n_robots, 3)) -> (measured (B, n_robots, 3), valid (B,))``."""
+class BatchPoseSource(Protocol):
+    """``B`` runs: ``frame(poses (B, n_robots, 3)) -> (measured (B, n_robots, 3), valid (B,))``;
+    ``measures`` as for :class:`PoseSource`."""
 
-    def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    measures: str
+
+    def frame(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def measured_poses(source: Any) -> str:
+    """What a pose source measures ("truth" or "odometry"); a clear error for anything else."""
+    return choice("camera.measures", getattr(source, "measures", None), MEASURES)
+
+
+MEASURES = ("truth", "odometry")
 
 
 class _OneRunAsBatch:
     """Lets a single-run camera (e.g. the rendered one) serve a batch of one."""
 
-    def __init__(self, camera: Camera) -> None:
+    def __init__(self, camera: PoseSource) -> None:
         self.camera = camera
+        self.measures = measured_poses(camera)
 
     def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         meas, valid = self.camera.frame(true_poses[0])
@@ -128,7 +145,7 @@ def simulate(
     path: LeaderPath,
     follower_initial: Any,
     controller: FormationController,
-    camera: BatchCamera,
+    camera: BatchPoseSource,
     duration: float,
     rate: float,
     robot: TurtleBot3Params | None = None,
@@ -146,12 +163,12 @@ def simulate(
     follower's current command as its feedforward. ``references(t)`` gives the followers' references
     ``(n_followers, 2)`` over time (default: the controller's fixed reference); ``slip(t)`` each
     robot's wheel slip ``(n_robots, 2)`` (left, right; 0 grip, 1 spinning without moving the robot).
-    A camera with ``uses_odometry = True`` is given the robots' encoder odometry instead of the
+    A pose source that ``measures`` "odometry" is given the robots' encoder odometry instead of the
     true poses.
 
     ``follower_initial`` is ``(B, n_followers, 3)`` world poses; ``controller`` has batch shape
     ``(B, n_followers)`` (its neurons may hold per-run parameter arrays of shape ``(B, 1)``);
-    ``camera`` is a :class:`BatchCamera`; ``wheel_time_constant`` optionally gives each run its own
+    ``camera`` is a :class:`BatchPoseSource`; ``wheel_time_constant`` optionally gives each run its own
     wheel lag, shape ``(B,)``. Every series has time as its first axis and then the batch axis.
     ``record="metrics"`` keeps only :data:`METRIC_FIELDS`.
     """
@@ -175,17 +192,18 @@ def simulate(
     out["t"] = inputs.t
     full = record == "full"
     if not full:
-        w_max = np.zeros((2, B, F, 2))
+        peak_weights = np.zeros((2, B, F, 2))  # (x, y neuron): the largest w1, w2 so far
 
     v_hold = np.zeros((B, F))
     w_hold = np.zeros((B, F))
     sat_hold = np.zeros((B, F), dtype=bool)
     started = np.zeros((B, 1), dtype=bool)
     last = None
+    from_odometry = measured_poses(camera) == "odometry"
     for k in range(n_steps):
         t = inputs.t[k]
         true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
-        if getattr(camera, "uses_odometry", False):  # poses from each robot's own wheel odometry
+        if from_odometry:  # poses from each robot's own wheel odometry
             meas, valid = camera.frame(np.concatenate([leader.state.odom[:, None, :], followers.state.odom], axis=1))
         else:
             meas, valid = camera.frame(true)
@@ -232,8 +250,8 @@ def simulate(
             out["P_y"][k] = np.broadcast_to(controller.neuron_y.P, (B, F, 2, 2))
         else:
             out["error_norm"][k] = np.hypot(ref[..., 0] - xh_t, ref[..., 1] - yh_t)
-            np.maximum(w_max[0], controller.neuron_x.w, out=w_max[0])
-            np.maximum(w_max[1], controller.neuron_y.w, out=w_max[1])
+            np.maximum(peak_weights[0], controller.neuron_x.w, out=peak_weights[0])
+            np.maximum(peak_weights[1], controller.neuron_y.w, out=peak_weights[1])
         if inputs.slip is not None:
             leader.slip[:] = inputs.slip[k, 0]
             followers.slip[:] = inputs.slip[k, 1:]
@@ -242,7 +260,7 @@ def simulate(
     if not full:
         out["weights_final"] = np.stack(np.broadcast_arrays(
             np.broadcast_to(controller.neuron_x.w, (B, F, 2)), np.broadcast_to(controller.neuron_y.w, (B, F, 2))))
-        out["weights_max"] = w_max
+        out["weights_max"] = peak_weights
     return out
 
 
@@ -250,7 +268,7 @@ def run_formation(
     path: LeaderPath,
     follower_initial: Any,
     controller: FormationController,
-    camera: Camera,
+    camera: PoseSource,
     duration: float,
     rate: float,
     robot: TurtleBot3Params | None = None,
@@ -262,13 +280,13 @@ def run_formation(
     """One run, as a batch of one (the same code path as :func:`simulate`).
 
     ``follower_initial`` is ``(3,)`` or ``(n_followers, 3)`` world poses; ``camera`` is a single-run
-    :class:`Camera`. Every series has time as its first axis; follower quantities then have a
+    :class:`PoseSource`. Every series has time as its first axis; follower quantities then have a
     follower axis.
     """
     fol0 = np.atleast_2d(np.asarray(follower_initial, dtype=float))[None]
-    if isinstance(camera, ModelCamera):
+    if isinstance(camera, NoisyPoses):
         batch_camera = camera.batch
-    elif getattr(camera, "uses_odometry", False):
+    elif measured_poses(camera) == "odometry":
         batch_camera = camera  # works on any batch shape
     else:
         batch_camera = _OneRunAsBatch(camera)

@@ -32,11 +32,11 @@ from snpd.checks import fraction, integer, number_array, positive, wrap
 from snpd.errors import ParameterError
 from snpd.sim.noise import key_from, normal, uniform
 
-__all__ = ["CameraModelParams", "ModelCamera", "BatchModelCamera", "OdometryPoses", "draws_per_frame", "draw_index", "kept_frame"]
+__all__ = ["MeasurementParams", "NoisyPoses", "BatchNoisyPoses", "OdometryPoses", "draws_per_frame", "draw_index", "kept_frame"]
 
 
 @dataclass(frozen=True)
-class CameraModelParams:
+class MeasurementParams:
     rate: float = 30.0
     latency_frames: int = 3
     noise_xy: float | tuple[float, ...] = 0.0007
@@ -70,7 +70,7 @@ def kept_frame(key: Any, k: Any, per_frame: Any, drop_probability: Any) -> Any:
     return uniform(key, draw_index(k, per_frame, per_frame - np.uint64(1))) >= drop_probability
 
 
-class BatchModelCamera:
+class BatchNoisyPoses:
     """The measurement model for a batch of independent runs, each with its own parameters and
     random stream.
 
@@ -82,7 +82,9 @@ class BatchModelCamera:
     function of the key and ``k`` alone, so a run's measurements do not depend on the batch it is in.
     """
 
-    def __init__(self, params: Sequence[CameraModelParams], rngs: Sequence[np.random.Generator]) -> None:
+    measures = "truth"  # the loop hands it the true poses at exposure
+
+    def __init__(self, params: Sequence[MeasurementParams], rngs: Sequence[np.random.Generator]) -> None:
         if len(params) != len(rngs) or not params:
             raise ParameterError("rngs", len(rngs), f"need one generator per run ({len(params)} runs)")
         self.params = list(params)
@@ -131,13 +133,15 @@ class BatchModelCamera:
         return meas, valid
 
 
-class ModelCamera:
+class NoisyPoses:
     """The measurement model for a single run: ``frame(true_poses (n_robots, 3))`` returns
     ``(poses (n_robots, 3), valid)``. The same code as a batch of one run."""
 
-    def __init__(self, params: CameraModelParams, rng: np.random.Generator) -> None:
+    measures = "truth"
+
+    def __init__(self, params: MeasurementParams, rng: np.random.Generator) -> None:
         self.params = params
-        self.batch = BatchModelCamera([params], [rng])
+        self.batch = BatchNoisyPoses([params], [rng])
 
     def frame(self, true_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         meas, valid = self.batch.frame(np.asarray(true_poses, dtype=float)[None])
@@ -152,7 +156,7 @@ class OdometryPoses:
     see what the encoders cannot: a slipping wheel, a push, a stuck tyre.
     """
 
-    uses_odometry = True
+    measures = "odometry"  # the loop hands it the encoder odometry, not the true poses
 
     def __init__(self, latency_frames: int = 1, n_runs: int = 1) -> None:
         self.latency_frames = integer("odometry.latency_frames", latency_frames, 0)

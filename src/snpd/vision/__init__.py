@@ -9,7 +9,7 @@ Runtime dependencies: numpy, opencv-python-headless (PnP, tag bitmaps), and one 
 """
 
 from snpd.vision.camera import (
-    PAPER_INTRINSICS, CameraModel, check_transform, invert_transform, look_at, matrix_to_planar,
+    PAPER_INTRINSICS, PinholeCamera, check_transform, invert_transform, look_at, matrix_to_planar,
     planar_to_matrix, rot_x, rot_z,
 )
 from snpd.vision.tags import TAG36H11_COUNT, tag_corners, tag_image
@@ -21,7 +21,7 @@ from snpd.vision.calibrate import Calibration, calibrate_world_from_camera, refe
 from snpd.vision.track import TagTracker, crop_alignment
 
 __all__ = [
-    "PAPER_INTRINSICS", "CameraModel", "check_transform", "invert_transform", "look_at", "matrix_to_planar",
+    "PAPER_INTRINSICS", "PinholeCamera", "check_transform", "invert_transform", "look_at", "matrix_to_planar",
     "planar_to_matrix", "rot_x", "rot_z", "TAG36H11_COUNT", "tag_corners", "tag_image",
     "BACKENDS", "Detection", "TagDetector", "as_gray_uint8", "Checks", "Localizer", "LocateResult",
     "RobotTag", "TagMount", "floor_plane_tag_pose", "tag_planar_to_robot", "tag_pose_pnp",

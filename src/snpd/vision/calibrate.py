@@ -17,7 +17,7 @@ import numpy as np
 
 from snpd.checks import pose as planar_pose, positive
 from snpd.errors import ParameterError
-from snpd.vision.camera import CameraModel, invert_transform, planar_to_matrix
+from snpd.vision.camera import PinholeCamera, invert_transform, planar_to_matrix
 from snpd.vision.detect import Detection
 from snpd.vision.localize import FACE_UP
 from snpd.vision.tags import tag_corners
@@ -40,7 +40,7 @@ class Calibration:
     corner_std: float           # px, mean per-corner standard deviation over the frames
 
 
-def calibrate_world_from_camera(frames: Sequence[Sequence[Detection]], camera: CameraModel, tag_id: int,
+def calibrate_world_from_camera(frames: Sequence[Sequence[Detection]], camera: PinholeCamera, tag_id: int,
                                 tag_size: float, pose: Any, min_frames: int = 1) -> Calibration:
     """``wT_c`` from the detections of the reference tag ``tag_id`` in a sequence of frames."""
     import cv2

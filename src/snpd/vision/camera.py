@@ -12,7 +12,7 @@ Defaults and their sources:
 * ``width x height = 640 x 480``: chosen; the paper does not state the resolution, and its principal
   point (318, 258) is the centre of a 640x480 sensor.
 * ``distortion`` all zero: the paper gives none. Real cameras should load their calibration
-  (``CameraModel.from_camera_info``); the renderer chooses its own mild distortion.
+  (``PinholeCamera.from_camera_info``); the renderer chooses its own mild distortion.
 
 Distortion is ROS ``plumb_bob`` / OpenCV's 5-coefficient model ``(k1, k2, p1, p2, k3)``; up to 8
 coefficients (``rational_polynomial``) are accepted as OpenCV does.
@@ -31,7 +31,7 @@ from snpd.checks import integer, number, number_array, positive, wrap
 from snpd.errors import ParameterError
 
 __all__ = [
-    "CameraModel", "PAPER_INTRINSICS", "planar_to_matrix", "matrix_to_planar",
+    "PinholeCamera", "PAPER_INTRINSICS", "planar_to_matrix", "matrix_to_planar",
     "check_transform", "rot_x", "rot_z", "look_at", "invert_transform",
 ]
 
@@ -108,7 +108,7 @@ def look_at(position: Any, target: Any, up: Any = (0.0, 1.0, 0.0)) -> np.ndarray
 
 
 @dataclass(frozen=True)
-class CameraModel:
+class PinholeCamera:
     """Intrinsics, distortion and image size of one camera. Validated on construction."""
 
     fx: float = PAPER_INTRINSICS["fx"]
@@ -220,7 +220,7 @@ class CameraModel:
 
     # ---- loading ------------------------------------------------------------------------------
     @classmethod
-    def from_config(cls, cfg: Mapping[str, Any], prefix: str = "camera") -> "CameraModel":
+    def from_config(cls, cfg: Mapping[str, Any], prefix: str = "camera") -> "PinholeCamera":
         """From the project config's ``camera:`` mapping (keys fx, fy, cx, cy, width, height, distortion).
 
         Missing keys take the defaults above; unknown keys other than ``world_from_camera`` are
@@ -240,7 +240,7 @@ class CameraModel:
         return cls(**kwargs, prefix=prefix)
 
     @classmethod
-    def from_camera_info(cls, source: Any, prefix: str = "camera_info") -> "CameraModel":
+    def from_camera_info(cls, source: Any, prefix: str = "camera_info") -> "PinholeCamera":
         """From a ROS camera_calibration YAML (file path or loaded mapping) or a CameraInfo-like mapping.
 
         Accepts both the camera_calibration file layout (``image_width``, ``camera_matrix: {data}``,

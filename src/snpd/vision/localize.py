@@ -40,7 +40,7 @@ import numpy as np
 
 from snpd.checks import integer, nonnegative, number, positive, wrap
 from snpd.errors import ParameterError
-from snpd.vision.camera import CameraModel, check_transform, rot_z
+from snpd.vision.camera import PinholeCamera, check_transform, rot_z
 from snpd.vision.detect import Detection
 from snpd.vision.tags import tag_corners
 
@@ -109,7 +109,7 @@ class Checks:
         integer("checks.max_hamming", self.max_hamming, 0, maximum=3)
 
 
-def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from_camera: np.ndarray,
+def floor_plane_tag_pose(corners_px: np.ndarray, camera: PinholeCamera, world_from_camera: np.ndarray,
                          tag_size: float, height: float) -> tuple[np.ndarray, float, float]:
     """Planar world pose ``(x, y, phi)`` of a face-up tag at ``height`` from its four detected corners.
 
@@ -155,7 +155,7 @@ def floor_plane_tag_pose(corners_px: np.ndarray, camera: CameraModel, world_from
     return np.array([tx, ty, float(wrap(phi))]), scale, rms
 
 
-def tag_pose_pnp(corners_px: np.ndarray, camera: CameraModel, tag_size: float) -> list[np.ndarray]:
+def tag_pose_pnp(corners_px: np.ndarray, camera: PinholeCamera, tag_size: float) -> list[np.ndarray]:
     """Generic 6-DoF ``cT_tag`` (4x4) candidates from the four corners, best first.
 
     OpenCV's IPPE for squares returns the two poses a planar square cannot tell apart from afar
@@ -214,7 +214,7 @@ class Localizer:
     accepted pose of each robot; without one it is skipped (independent still images).
     """
 
-    def __init__(self, camera: CameraModel, world_from_camera: Any, robots: Sequence[RobotTag],
+    def __init__(self, camera: PinholeCamera, world_from_camera: Any, robots: Sequence[RobotTag],
                  checks: Checks | None = None) -> None:
         self.camera = camera
         self.world_from_camera = check_transform("camera.world_from_camera", world_from_camera)

@@ -27,7 +27,7 @@ import numpy as np
 
 from snpd.checks import choice, integer, nonnegative, number, pose, positive
 from snpd.errors import ParameterError
-from snpd.vision.camera import CameraModel, check_transform
+from snpd.vision.camera import PinholeCamera, check_transform
 from snpd.vision.detect import BACKENDS
 from snpd.vision.localize import Checks, RobotTag, TagMount
 
@@ -71,7 +71,7 @@ _INTRINSICS = ("fx", "fy", "cx", "cy", "width", "height", "distortion")
 
 @dataclass(frozen=True)
 class CameraSection:
-    """``camera:``: intrinsics (absent keys take :class:`~snpd.vision.camera.CameraModel`'s defaults,
+    """``camera:``: intrinsics (absent keys take :class:`~snpd.vision.camera.PinholeCamera`'s defaults,
     ``fy`` defaults to ``fx``) or ``camera_info`` (a ROS camera_calibration YAML, relative to the
     config file), and the camera's pose ``world_from_camera`` (4x4) if known."""
 
@@ -97,12 +97,12 @@ class CameraSection:
         """Whether the section gives intrinsics (else they come from elsewhere, e.g. a camera_info topic)."""
         return self.camera_info is not None or any(getattr(self, k) is not None for k in _INTRINSICS)
 
-    def model(self, base_dir: str | Path | None = None) -> CameraModel:
+    def model(self, base_dir: str | Path | None = None) -> PinholeCamera:
         given: dict[str, Any] = {k: getattr(self, k) for k in _INTRINSICS if getattr(self, k) is not None}
         if self.camera_info is not None:
             p = Path(self.camera_info)
             given = {"camera_info": str(p if p.is_absolute() or base_dir is None else Path(base_dir) / p)}
-        return CameraModel.from_config(given, prefix="camera")
+        return PinholeCamera.from_config(given, prefix="camera")
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ class VisionConfig:
     """What the localizer uses: the camera model, the robots' tags, the camera pose (or the
     reference tag to calibrate it from), the detector and the checks."""
 
-    camera: CameraModel
+    camera: PinholeCamera
     robots: tuple[RobotTag, ...]
     world_from_camera: np.ndarray | None = None
     reference_tag: ReferenceTag | None = None

@@ -1,6 +1,6 @@
 """The rendered camera in the loop: render -> detect -> localize, with latency and dropped frames.
 
-:class:`RenderedCamera` has the interface of :class:`snpd.sim.measurement.ModelCamera`: each
+:class:`RenderedCamera` has the interface of :class:`snpd.sim.measurement.NoisyPoses`: each
 control step renders the frame exposed now (:class:`~snpd.sim.render.scene.OverheadRenderer`),
 finds the tags with the same :class:`snpd.vision.TagDetector` (or
 :class:`~snpd.vision.track.TagTracker`) and :class:`snpd.vision.Localizer` a real camera uses, and
@@ -32,7 +32,7 @@ __all__ = ["RenderedCamera", "RenderedCameraOptions", "rendered_camera", "make_r
 
 
 class RenderedCamera:
-    """Camera-in-the-loop measurement with the :class:`snpd.sim.measurement.ModelCamera` interface.
+    """Camera-in-the-loop measurement with the :class:`snpd.sim.measurement.NoisyPoses` interface.
 
     ``detector`` is a :class:`TagDetector` (full-frame search on every frame) or a
     :class:`~snpd.vision.track.TagTracker` (regions of interest).
@@ -48,6 +48,8 @@ class RenderedCamera:
     camera (every frame is still rendered, detected and localized, in order, by the same objects).
     ``last_image`` and ``last_result`` wait for pending frames.
     """
+
+    measures = "truth"  # renders the true poses
 
     def __init__(self, renderer: OverheadRenderer, localizer: Localizer, detector: TagDetector | TagTracker,
                  rng: np.random.Generator, rate: float = 30.0, latency_frames: int = 2,
@@ -145,7 +147,7 @@ class RenderedCameraOptions:
       default hangs the camera 2.0 m above (0, 0) -- a scenario's is 3.0 m above (0, 0.75), see
       :mod:`snpd.experiments.scenario`).
     * ``rate`` (Hz), ``latency_frames``, ``drop_probability``: as :class:`RenderedCamera`; defaults 30 Hz
-      (a common USB camera rate, as :class:`~snpd.sim.measurement.CameraModelParams`), 2 frames and
+      (a common USB camera rate, as :class:`~snpd.sim.measurement.MeasurementParams`), 2 frames and
       no drops. A scenario passes its own: ``camera.rate``, ``camera.latency_frames`` (3) and
       ``render.frame_loss`` (1 %).
     * ``world_from_camera``: ``"calibrate"`` (default: estimated from ``calibration_frames`` rendered

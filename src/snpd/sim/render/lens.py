@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from snpd.checks import fraction, nonnegative
-from snpd.vision import CameraModel
+from snpd.vision import PinholeCamera
 
 __all__ = ["Lens"]
 
@@ -25,7 +25,7 @@ class Lens:
 
     ``Kc`` is the canvas's pinhole matrix, ``canvas_size`` its ``(width, height)``."""
 
-    def __init__(self, camera: CameraModel, blur_sigma: float, vignetting: float) -> None:
+    def __init__(self, camera: PinholeCamera, blur_sigma: float, vignetting: float) -> None:
         self.camera = camera
         self.blur_sigma = nonnegative("render.blur_sigma", blur_sigma)
         vignetting = fraction("render.vignetting", vignetting, closed_top=True)

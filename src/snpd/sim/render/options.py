@@ -38,7 +38,7 @@ import numpy as np
 
 from snpd.checks import fraction, integer, nonnegative, number, number_array, pair, pose, positive
 from snpd.errors import ParameterError
-from snpd.vision import CameraModel, RobotTag, look_at, rot_x
+from snpd.vision import PinholeCamera, RobotTag, look_at, rot_x
 
 __all__ = ["RenderOptions", "default_world_from_camera", "RENDER_DISTORTION", "ROBOT_SIZE"]
 
@@ -66,7 +66,7 @@ class RenderOptions:
     size and mount. ``reference_tag`` is ``(id, size, (x, y, yaw))`` on the floor (world frame), or
     None."""
 
-    camera: CameraModel = field(default_factory=lambda: CameraModel(distortion=RENDER_DISTORTION))
+    camera: PinholeCamera = field(default_factory=lambda: PinholeCamera(distortion=RENDER_DISTORTION))
     world_from_camera: Any = None
     center: tuple[float, float] = (0.0, 0.0)
     camera_height: float = 2.0
@@ -87,8 +87,8 @@ class RenderOptions:
         def put(name: str, value: Any) -> None:
             object.__setattr__(self, name, value)
 
-        if not isinstance(self.camera, CameraModel):
-            raise ParameterError("render.camera", self.camera, "must be a snpd.vision.CameraModel")
+        if not isinstance(self.camera, PinholeCamera):
+            raise ParameterError("render.camera", self.camera, "must be a snpd.vision.PinholeCamera")
         put("center", pair("render.center", self.center))
         put("camera_height", positive("render.camera_height", self.camera_height))
         put("camera_tilt", number("render.camera_tilt", self.camera_tilt))
