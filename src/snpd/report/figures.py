@@ -105,12 +105,7 @@ def plot_errors(runs: Runs, path: Path, metrics: Any = None) -> Path:
                      va="bottom", fontsize=7, color="0.3")
         axes[2].text(0.005, metrics.failure_error, " failure", transform=axes[2].get_yaxis_transform(),
                      va="bottom", fontsize=7, color="0.2")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].set_title("Formation errors (Fig. 5); dotted: failure time")
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("time [s]")
-    return _save(fig, path)
+    return _finish_time_panels(fig, axes, "Formation errors (Fig. 5); dotted: failure time", "upper right", path)
 
 
 def plot_weights(runs: Runs, path: Path) -> Path:
@@ -157,10 +152,15 @@ def plot_controls(runs: Runs, path: Path, limits: tuple[float, float] | None = N
                 ax.axhline(sgn * lim, color="k", ls="--", lw=0.8)
     axes[0].set_ylabel(r"$v_j$ [m/s]")
     axes[1].set_ylabel(r"$\omega_j$ [rad/s]")
+    return _finish_time_panels(fig, axes, "Follower control inputs (Fig. 7); dashed: saturation limits", "lower left", path)
+
+
+def _finish_time_panels(fig, axes, title: str, legend: str, path: Path) -> Path:
+    """Stacked panels over time: grid, the title and legend on the top one, time on the bottom one."""
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].set_title("Follower control inputs (Fig. 7); dashed: saturation limits")
-    axes[0].legend(loc="lower left", fontsize=8)
+    axes[0].set_title(title)
+    axes[0].legend(loc=legend, fontsize=8)
     axes[-1].set_xlabel("time [s]")
     return _save(fig, path)
 
