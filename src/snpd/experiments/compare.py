@@ -42,7 +42,7 @@ from snpd.experiments.metrics import follower_metrics, summarize
 from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
 from snpd.report.keys import last_key, window_key
-from snpd.report.statistics import t_quantile
+from snpd.report.statistics import mean_ci
 
 __all__ = [
     "CONTROLLERS", "LABELS", "HAND_TUNED", "GRADIENT_ETA", "METRICS", "simulate_seeds", "run_metrics",
@@ -166,13 +166,9 @@ def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, A
 def aggregate(values: Sequence[float | None], confidence: float = 0.95) -> dict[str, Any]:
     """Mean and Student-t interval half-width of the defined values; ``n`` of them, ``n_total``."""
     x = np.array([v for v in values if v is not None], dtype=float)
-    out: dict[str, Any] = {"n": int(x.size), "n_total": len(values), "mean": None, "ci95": None,
-                           "min": None, "max": None}
-    if x.size:
-        out.update(mean=float(x.mean()), min=float(x.min()), max=float(x.max()))
-        if x.size > 1:
-            out["ci95"] = float(t_quantile(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / np.sqrt(x.size))
-    return out
+    mean, half = mean_ci(x, confidence)
+    return {"n": int(x.size), "n_total": len(values), "mean": mean, "ci95": half,
+            "min": float(x.min()) if x.size else None, "max": float(x.max()) if x.size else None}
 
 
 def _cell(a: dict[str, Any], scale: float, key: str) -> str:
