@@ -14,6 +14,7 @@ from snpd.errors import ParameterError
 PI = math.pi
 NAN, INF = float("nan"), float("inf")
 
+
 # the formulas the single wrap replaced: the simulator's heading wrap (to [-pi, pi)), the vision
 # package's, and the ROS twin's
 def old_heading_wrap(a):

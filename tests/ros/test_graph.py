@@ -5,7 +5,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +16,8 @@ from ros_helpers import OFF_03, node_cmd, wait_first_control_step  # noqa: E402
 from ros_helpers import true_formation_error as _true_error  # noqa: E402
 
 from snpd.ros.analyze import analyze, read_bag  # noqa: E402
-from snpd.ros.bringup import Graph, NodeProcess, graph_nodes, node_env, write_resolved_config  # noqa: E402
+from snpd.ros.bringup import Graph, graph_nodes, node_env, write_resolved_config  # noqa: E402
 from snpd.ros.settings import load_settings  # noqa: E402
-
 
 
 def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):

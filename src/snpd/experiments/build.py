@@ -49,6 +49,7 @@ def slip_schedule(disturbances: Sequence[Disturbance], n_robots: int):
 
     return slip
 
+
 def formation_of(s: Scenario) -> Formation:
     """Who follows whom and at which reference (the paper's single follower by default)."""
     if s.formation is not None:
@@ -60,10 +61,12 @@ def formation_of(s: Scenario) -> Formation:
     refs = np.broadcast_to(refs, (n, 2))
     return Formation((0,) * n, tuple(tuple(float(v) for v in r) for r in refs))
 
+
 def schedule_of(s: Scenario, form: Formation | None = None) -> ReferenceSchedule:
     form = form or formation_of(s)
     switches = [(sw.time, formation_from_spec(sw.formation, form.n), sw.blend) for sw in s.formation_switches]
     return ReferenceSchedule(form, switches)
+
 
 def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
     """Start poses ``(n_followers, 3)`` in the lead robot's start frame."""
@@ -74,9 +77,11 @@ def follower_starts(s: Scenario, form: Formation | None = None) -> np.ndarray:
     place = form.positions() - [s.controller.d, 0.0] + np.asarray(s.initial_offset, dtype=float)
     return np.column_stack([place, np.zeros(form.n)])
 
+
 def path_of(s: Scenario, base_dir: str | Path | None = None) -> LeaderPath:
     """The lead robot's path (a file path in ``s.path`` is relative to ``base_dir``)."""
     return make_path(s.path, base_dir)
+
 
 def render_options(s: Scenario) -> tuple[dict[str, Any], float]:
     """``(keywords of snpd.sim.render.make_rendered_camera, frame loss)`` of the rendered camera."""
@@ -100,6 +105,7 @@ def _make_camera(s: Scenario, n_robots: int, rng: np.random.Generator):
     return make_rendered_camera(
         n_robots, rng, rate=s.camera.rate, latency_frames=s.camera.latency_frames, drop_probability=loss, **opts,
     )
+
 
 def per_run_neurons(scenarios: Sequence[Scenario]) -> tuple[SNPD, SNPD]:
     """The x and y SNPD of a batch: every parameter an array ``(B, 1)``, one value per run,

@@ -41,11 +41,13 @@ class Metrics:
             raise ParameterError("metrics.saturation_share", self.saturation_share, "must be in (0, 1]")
         object.__setattr__(self, "saturation_share", share)
 
+
 def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
     """First time, after the error norm first fell under ``converged_error``, that the error exceeds
     ``failure_error`` or the trailing ``saturation_window`` (entirely after convergence) is more than
     ``saturation_share`` saturated. ``None`` if that never happens (or the run never converged)."""
     return failure_times(t, np.asarray(err, dtype=float)[None], np.asarray(saturated)[None], m, rate)[0]
+
 
 def follower_metrics(
     t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
@@ -57,6 +59,7 @@ def follower_metrics(
     """
     wf, wm = np.asarray(weights_final, dtype=float)[None], np.asarray(weights_max, dtype=float)[None]
     return follower_metrics_many(t, np.asarray(err, dtype=float)[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
+
 
 def follower_metrics_many(
     t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: np.ndarray, weights_max: np.ndarray,
@@ -94,10 +97,12 @@ def follower_metrics_many(
             })
     return out
 
+
 def _row_sums(x: np.ndarray) -> np.ndarray:
     # a sequential sum (cumsum) rather than numpy's pairwise SIMD one, whose rounding depends on
     # where a row starts in memory: a run's metrics are then the same alone and in any batch
     return np.cumsum(x, axis=1)[:, -1]
+
 
 def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> list[float | None]:
     """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once: the one
@@ -119,6 +124,7 @@ def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metr
     first = np.argmax(bad, axis=1)
     return [float(t[first[b]]) if hit[b] else None for b in range(B)]
 
+
 def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
                 min_distance: np.ndarray | None = None) -> dict[str, Any]:
     """The summary of a run: the first follower's metrics at top level, all of them in ``followers``;
@@ -135,6 +141,7 @@ def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, val
         followers=followers,
     )
     return out
+
 
 def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
     """Metrics of one run (one entry per follower in ``followers``; the first follower's are also at top level).
@@ -156,6 +163,7 @@ def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
     if any(p != 0 for p in form.parents):
         out["string_stability"] = string_stability(form.parents, t, np.hypot(ex, ey))
     return out
+
 
 def string_stability(parents: tuple[int, ...], t: np.ndarray, err: np.ndarray) -> dict[str, Any]:
     """How the formation error grows along chains of followers.

@@ -46,6 +46,7 @@ def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.nda
     names = [c[0] for c in cols]
     return names, np.column_stack([c[1] for c in cols])
 
+
 def write_timeseries(path: Path, series: dict[str, np.ndarray]) -> None:
     names, data = timeseries_columns(series)
     with path.open("w", newline="") as fh:
@@ -53,6 +54,7 @@ def write_timeseries(path: Path, series: dict[str, np.ndarray]) -> None:
         w.writerow(names)
         for row in data:
             w.writerow(["" if not np.isfinite(v) else f"{v:.9g}" for v in row])
+
 
 def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     """Read a ``timeseries.csv`` back into named columns (empty cells become NaN)."""
@@ -62,6 +64,7 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
         rows = [[float(v) if v != "" else np.nan for v in row] for row in reader]
     data = np.array(rows, dtype=float).reshape(-1, len(names))
     return {n: data[:, i] for i, n in enumerate(names)}
+
 
 def write_run(out_dir: str | Path, series: dict[str, np.ndarray], summary: dict[str, Any], config_yaml: str) -> Path:
     """Write one run folder: ``config.yaml``, ``timeseries.csv``, ``summary.json``."""

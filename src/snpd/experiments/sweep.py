@@ -63,6 +63,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     }
 }
 
+
 def metric_columns(last: str = window_key(DEFAULT_WINDOW)) -> tuple[str, ...]:
     """results.csv's metric columns; ``last`` is the windowed key (snpd.report.keys: ``last_10s``)."""
     return (
