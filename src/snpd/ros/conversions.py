@@ -29,7 +29,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String  # noqa: F401  (String: re-exported for the nodes)
 
 from snpd.ros.images import Intrinsics, image_array, intrinsics_from_fields
 from snpd.ros.state_layout import STATE_FIELDS, STATE_LABEL  # re-exported
