@@ -158,10 +158,9 @@ class OdometryPoses:
 
     measures = "odometry"  # the loop hands it the encoder odometry, not the true poses
 
-    def __init__(self, latency_frames: int = 1, n_runs: int = 1) -> None:
+    def __init__(self, latency_frames: int = 1) -> None:
         self.latency_frames = integer("odometry.latency_frames", latency_frames, 0)
         self._queue: list[np.ndarray] = []
-        self._n = n_runs
 
     def frame(self, odom_poses: Any) -> tuple[np.ndarray, np.ndarray]:
         odom_poses = np.array(odom_poses, dtype=float)
