@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from snpd.checks import wrap_angle  # noqa: E402
 from snpd.experiments.config import scenario_from_dict, to_plain  # noqa: E402
 from snpd.experiments.build import run_scenario  # noqa: E402
 
@@ -31,7 +32,7 @@ def pose_errors(series: dict, latency: int) -> dict[str, np.ndarray]:
         m, t = meas[latency:], true[: len(true) - latency]
         ok = np.isfinite(m[:, 0])
         e = m[ok] - t[ok]
-        e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        e[:, 2] = wrap_angle(e[:, 2])
         out[name] = e
     return out
 
@@ -52,8 +53,10 @@ def main() -> None:
             "samples": int(len(e)),
             "bias_mm": [float(e[:, 0].mean() * 1e3), float(e[:, 1].mean() * 1e3)],
             "std_mm": [float(e[:, 0].std() * 1e3), float(e[:, 1].std() * 1e3)],
+            "rms_mm": [float(np.sqrt(np.mean(e[:, 0] ** 2)) * 1e3), float(np.sqrt(np.mean(e[:, 1] ** 2)) * 1e3)],
             "yaw_bias_deg": float(np.degrees(e[:, 2].mean())),
             "yaw_std_deg": float(np.degrees(e[:, 2].std())),
+            "yaw_rms_deg": float(np.degrees(np.sqrt(np.mean(e[:, 2] ** 2)))),
             "position_median_p99_max_mm": [float(np.median(pos) * 1e3), float(np.quantile(pos, 0.99) * 1e3), float(pos.max() * 1e3)],
             "yaw_median_p99_max_deg": [float(np.median(yaw)), float(np.quantile(yaw, 0.99)), float(yaw.max())],
             "outliers_5mm_or_0.5deg": int(np.sum((pos > 0.005) | (yaw > 0.5))),

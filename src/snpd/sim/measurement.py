@@ -12,8 +12,8 @@ Defaults and their sources (the paper gives none of them):
 * ``noise_xy`` 0.7 mm and ``noise_theta`` 0.003 rad (0.17 deg) per robot, one standard deviation:
   measured on the rendered camera in the loop at the reproduction's placement (3.0 m above the
   circle, 0.10 m tags, robots driving; ``scripts/measure_twin_noise.py``, 50 s, 1482 frames):
-  per-axis RMS position error 0.49-0.86 mm (std 0.41-0.76 mm plus a motion-blur bias of up to
-  0.7 mm along the motion), yaw RMS 0.16-0.19 deg (std 0.16 deg, bias up to 0.1 deg). A real
+  per-axis RMS position error 0.48-0.87 mm (std 0.41-0.75 mm plus a motion-blur bias of up to
+  0.7 mm along the motion), yaw RMS 0.16-0.19 deg (std 0.15-0.16 deg, bias up to 0.1 deg). A real
   camera adds what the renderer does not model (rolling shutter, lighting, print quality); these
   are a lower bound.
 * ``drop_probability`` 0.01: frames lost in transport (chosen, 1 %); the rendered pipeline missed
