@@ -3,7 +3,7 @@
     PYTHONPATH=src python benchmarks/twin.py [--duration 50] [--repeats 3] [--out docs/benchmarks_twin.md]
 
 Runs the paper's experiment as ``snpd reproduce --camera render`` builds it (the default scenario,
-``RENDER_DEFAULTS``: camera 3.0 m above (0, 0.75), quad_decimate 1.5, camera at 30 Hz): every frame
+the scenario's ``render:`` defaults, ``RenderSection``: camera 3.0 m above (0, 0.75), quad_decimate 1.5, camera at 30 Hz): every frame
 rendered (floor texture, robots with their tag36h11 images, reference tag, lens distortion, optical
 and motion blur, vignetting, exposure jitter, read + shot noise), detected and localized, and the
 controller and robots simulated. Only the closed loop is timed (``run_formation``); building the
@@ -147,7 +147,7 @@ def markdown(results: dict, prof: dict, info: dict[str, str], args) -> str:
         "## Rendered-camera digital twin: simulated seconds per wall second",
         "",
         f"`PYTHONPATH=src python benchmarks/twin.py --duration {args.duration:g} --repeats {args.repeats}` — the paper's experiment "
-        f"({args.duration:g} s, leader on the default circle, one follower) with `--camera render` options (`RENDER_DEFAULTS`: camera "
+        f"({args.duration:g} s, leader on the default circle, one follower) with `--camera render` options (the scenario's `render:` defaults, `RenderSection`: camera "
         "3.0 m above (0, 0.75), quad_decimate 1.5), camera at 30 Hz, every frame rendered (floor texture, robots with their "
         "tag36h11 images, reference tag, lens distortion, optical and motion blur, vignetting, exposure jitter, read + shot "
         "noise), detected and localized. Only the closed loop is timed. Target: ≥ 10× real time, i.e. ≤ "

@@ -7,7 +7,7 @@
   chosen, a camera about 2 m above the floor, slightly tilted. At this height the field of view at
   the robots' tag height is about 1.9 m x 1.4 m. This is the renderer's own default; a scenario's
   rendered camera (``snpd reproduce --camera render``, the ROS twin) hangs 3.0 m above (0, 0.75),
-  the ``render:`` defaults of :mod:`snpd.experiments.scenario` (``RENDER_DEFAULTS``), where the
+  the ``render:`` defaults of :mod:`snpd.experiments.scenario` (``RenderSection``), where the
   reasons are given.
 * robot box 0.281 x 0.306 x 0.141 m: TurtleBot3 Waffle Pi dimensions (ROBOTIS spec, L x W x H);
   the tag lies on top (``TagMount`` default height 0.141 m); its size is the ``RobotTag`` default,
