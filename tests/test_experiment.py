@@ -76,7 +76,8 @@ def test_failure_time_definition():
     t = np.arange(300) / rate
     err = np.full(300, 0.05)
     sat = np.zeros(300, dtype=bool)
-    assert failure_time(t, err, sat, m, rate) is None  # never converged
+    # never converged: a failure at the end of the run (was None before failure reasons)
+    assert failure_time(t, err, sat, m, rate) == pytest.approx(29.9)
     err[20:] = 0.01  # converged at 2.0 s
     assert failure_time(t, err, sat, m, rate) is None
     err[150] = 0.11  # error jump at 15.0 s

@@ -33,6 +33,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
           f"-> {args.out}")
     result = compare(scenario, args.out, seeds, base_dir=base, progress=lambda name: print(f"  running {name}", flush=True))
     print(markdown_table(result["metrics"]))
+    for name, reasons in result["failure_reasons"].items():  # why runs failed (snpd.experiments.metrics.failures)
+        if reasons:
+            print(f"  {result['labels'][name]}: failed runs by reason: " + ", ".join(f"{why} {n}" for why, n in reasons.items()))
     print(f"\nwrote {args.out}/table.md, table.csv, runs.csv, summary.json, config.yaml and fig5-7")
     return 0
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 __all__ = ["register", "cmd_reproduce"]
@@ -28,7 +29,14 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     print(comparison_table(summary))
     print(f"\nwrote {args.out}/fig5_errors.png, fig6_weights.png, fig7_controls.png, summary.json "
           f"and the run folders regularized/, unregularized/")
-    return 0
+    # a run that lost its measurements did not test the controller: it must not pass for a result
+    lost = [label for label, s in summary.items() if s.get("failure_reason") == "no measurements"]
+    for label in lost:
+        s = summary[label]
+        print(f"snpd reproduce: the {label} run had no measurement for longer than {scenario.metrics.saturation_window:g} s "
+              f"(at {s['failure_time_s']:.1f} s; valid frames: {100 * s['frames_valid_fraction']:.1f} %): "
+              "check the camera's view and latency", file=sys.stderr)
+    return 1 if lost else 0
 
 
 def register(subparsers) -> None:  # noqa: ANN001 - argparse's private subparsers action

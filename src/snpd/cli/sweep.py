@@ -12,6 +12,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from snpd.experiments.config import ConfigError
     from snpd.experiments.batch import compiled_available, control_steps, resolve_engine
     from snpd.errors import ParameterError
+    from snpd.experiments.metrics import failure_counts
     from snpd.experiments.sweep import PRESETS, expand, load_sweep, run_sweep
     from snpd.report.sweep_figures import plot_sweep
     from snpd.report.keys import sweep_last_key
@@ -54,6 +55,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print("  ".join(f"{h:>{width}}" for h in heads))
     for row in agg:
         print("  ".join(f"{'-' if row[c] is None else format(row[c], '.4g'):>{width}}" for c in cols))
+    reasons = failure_counts(r.get("failure_reason") for r in rows)
+    if reasons:  # why runs failed (snpd.experiments.metrics.failures)
+        print("\nfailed runs by reason: " + ", ".join(f"{why} {n}" for why, n in reasons.items()))
     print(f"\nwrote {results}, {out / 'summary.csv'} and {len(figs)} figures in {out}")
     return 0
 

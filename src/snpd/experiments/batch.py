@@ -154,7 +154,8 @@ def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> 
     wf, wm = series["weights_final"], series["weights_max"]  # (2 neurons, run, follower, 2)
     # a group shares its metrics thresholds and rate (group_key), so every run's metrics come at once
     per_follower = [follower_metrics_many(t, err[:, :, j].T, sat[:, :, j].T, np.moveaxis(wf[:, :, j], 0, 1),
-                                          np.moveaxis(wm[:, :, j], 0, 1), s0.metrics, s0.camera.rate)
+                                          np.moveaxis(wm[:, :, j], 0, 1), s0.metrics, s0.camera.rate,
+                                          valid=series["valid"].T)
                     for j in range(err.shape[2])]
     parents = formation_of(s0).parents
     out = []

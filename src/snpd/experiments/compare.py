@@ -38,7 +38,7 @@ from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
 from snpd.experiments.config import dump_yaml
 from snpd.errors import ParameterError
 from snpd.experiments.build import build_run
-from snpd.experiments.metrics import follower_metrics, summarize
+from snpd.experiments.metrics import failure_counts, follower_metrics, summarize
 from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
 from snpd.report.keys import last_key, window_key
@@ -158,6 +158,7 @@ def run_metrics(series: dict[str, np.ndarray], s: Scenario) -> tuple[dict[str, A
         "effort": float(np.mean(v ** 2 + (d * w) ** 2)),
         "variation": float(np.mean(np.abs(np.diff(v)) + d * np.abs(np.diff(w))) * s.camera.rate) if t.size > 1 else 0.0,
         "failure_time": summary["failure_time_s"],
+        "failure_reason": summary["failure_reason"],
         "final_weights": summary["final_weights"],
     }
     return m, summary
@@ -252,6 +253,8 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
         "converged_gains": None if converged is None else {"x": converged[0].tolist(), "y": converged[1].tolist()},
         "labels": {n: LABELS[n] for n in agg},
         "metrics": agg,
+        # why runs failed, per controller (snpd.experiments.metrics.failures): {reason: count}
+        "failure_reasons": {n: failure_counts(r["failure_reason"] for r in per_run[n]) for n in agg},
     }
     runs = {n: summaries[n] for n in agg}
     if out_dir is not None:
@@ -262,12 +265,12 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
         _write_csv(out / "table.csv", agg)
         with (out / "runs.csv").open("w", newline="") as fh:
             wr = csv.writer(fh)
-            wr.writerow(["controller", "seed"] + keys + ["final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y"])
+            wr.writerow(["controller", "seed"] + keys + ["failure_reason", "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y"])
             for n in agg:
                 for b, r in zip(seeds, per_run[n]):
                     fw = r["final_weights"]
                     wr.writerow([n, b] + ["" if r[k] is None else f"{r[k]:.6g}" for k in keys]
-                                + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
+                                + [r["failure_reason"] or ""] + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
         (out / "runs.json").write_text(json.dumps({"seeds": result["seeds"], "runs": runs}, indent=1) + "\n")
         (out / "config.yaml").write_text(dump_yaml(s))
         figs = {LABELS[n] if n not in ("regularized", "unregularized") else n: first[n] for n in CONTROLLERS if n in first}

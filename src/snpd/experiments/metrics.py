@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from snpd.experiments.scenario import Scenario
 
 __all__ = [
-    "Metrics", "failure_time", "failure_times", "follower_metrics", "follower_metrics_many", "run_summary", "summarize",
+    "FAILURE_REASONS", "Metrics", "failure_counts", "failure_time", "failure_times", "failures", "follower_metrics", "follower_metrics_many", "run_summary", "summarize",
     "string_stability",
 ]
 
@@ -42,31 +42,34 @@ class Metrics:
         object.__setattr__(self, "saturation_share", share)
 
 
-def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> float | None:
-    """First time, after the error norm first fell under ``converged_error``, that the error exceeds
-    ``failure_error`` or the trailing ``saturation_window`` (entirely after convergence) is more than
-    ``saturation_share`` saturated. ``None`` if that never happens (or the run never converged)."""
-    return failure_times(t, np.asarray(err, dtype=float)[None], np.asarray(saturated)[None], m, rate)[0]
+def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float,
+                 valid: np.ndarray | None = None) -> float | None:
+    """The failure time of one run (:func:`failures`); ``None`` if it converged and never failed."""
+    v = None if valid is None else np.asarray(valid, dtype=bool)[None]
+    return failure_times(t, np.asarray(err, dtype=float)[None], np.asarray(saturated)[None], m, rate, v)[0]
 
 
 def follower_metrics(
-    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float
+    t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: Any, weights_max: Any, m: Metrics, rate: float,
+    valid: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Metrics of one follower from its error norm and saturation flags over time (non-finite
-    errors, e.g. gaps in a recording, are left out).
+    errors, e.g. gaps in a recording, are left out). ``valid`` (the frames with a measurement)
+    lets :func:`failures` see a loss of measurements.
 
     ``weights_final`` / ``weights_max`` are ``(2, 2)``: rows the x and y neurons, columns (w1, w2).
     """
     wf, wm = np.asarray(weights_final, dtype=float)[None], np.asarray(weights_max, dtype=float)[None]
-    return follower_metrics_many(t, np.asarray(err, dtype=float)[None], np.asarray(sat)[None], wf, wm, m, rate)[0]
+    v = None if valid is None else np.asarray(valid, dtype=bool)[None]
+    return follower_metrics_many(t, np.asarray(err, dtype=float)[None], np.asarray(sat)[None], wf, wm, m, rate, valid=v)[0]
 
 
 def follower_metrics_many(
     t: np.ndarray, err: np.ndarray, sat: np.ndarray, weights_final: np.ndarray, weights_max: np.ndarray,
-    m: Metrics, rate: float, block: int = 1000,
+    m: Metrics, rate: float, block: int = 1000, valid: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
-    """:func:`follower_metrics` of many runs of one follower at once (rows of ``err``, ``sat``:
-    ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
+    """:func:`follower_metrics` of many runs of one follower at once (rows of ``err``, ``sat`` and
+    ``valid``: ``(runs, time)``; weights ``(runs, 2, 2)``), with the same numbers as for a single run."""
     out: list[dict[str, Any]] = []
     in_last = t >= t[-1] - m.last_window + 0.5 / rate
     last = window_key(m.last_window)  # the keys say how long the window is (last_10s by default)
@@ -82,7 +85,8 @@ def follower_metrics_many(
         max_last = np.max(np.where(ok[:, in_last], e[:, in_last], -np.inf), axis=1)
         final = e[np.arange(e.shape[0]), n - 1 - np.argmax(ok[:, ::-1], axis=1)]
         sat_all, sat_last = np.mean(sa, axis=1), np.mean(sa[:, in_last], axis=1)
-        fail = failure_times(t, e, sa, m, rate)
+        # the errors with their gaps (NaN): a gap is no sign of convergence
+        fail = failures(t, err[start:start + block], sa, m, rate, None if valid is None else valid[start:start + block])
         for i in range(e.shape[0]):
             wf, wm = np.asarray(weights_final[start + i], dtype=float), np.asarray(weights_max[start + i], dtype=float)
             out.append({
@@ -93,7 +97,8 @@ def follower_metrics_many(
                 f"max_error_m_{last}": float(max_last[i]) if n_last[i] else None,
                 "final_error_m": float(final[i]) if n_all[i] else None,
                 "saturation_fraction": {"all": float(sat_all[i]), last: float(sat_last[i])},
-                "failure_time_s": fail[i],
+                "failure_time_s": fail[i][0],
+                "failure_reason": fail[i][1],
             })
     return out
 
@@ -104,11 +109,32 @@ def _row_sums(x: np.ndarray) -> np.ndarray:
     return np.cumsum(x, axis=1)[:, -1]
 
 
-def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float) -> list[float | None]:
-    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once: the one
-    implementation of the definition."""
+def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float,
+                  valid: np.ndarray | None = None) -> list[float | None]:
+    """:func:`failure_time` of many runs (rows of ``err`` and ``saturated``) at once."""
+    return [ft for ft, _ in failures(t, err, saturated, m, rate, valid)]
+
+
+FAILURE_REASONS = ("diverged", "saturated", "never converged", "no measurements")
+
+
+def failures(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float,
+             valid: np.ndarray | None = None) -> list[tuple[float | None, str | None]]:
+    """``(failure_time_s, failure_reason)`` of many runs (rows of ``err``, ``saturated`` and
+    ``valid``, the frames with a measurement): the one implementation of the README's definition.
+
+    After the error first fell under ``converged_error``: "diverged" when it exceeds
+    ``failure_error``, "saturated" when the trailing ``saturation_window`` (entirely after
+    convergence) is more than ``saturation_share`` saturated. At any time: "no measurements" when no
+    frame was valid for longer than ``saturation_window`` (the time is the end of that stretch, or
+    the run's last sample if it had no valid frame at all). A run that never converged and lost
+    nothing fails with "never converged" at its last sample. The earliest event counts; a run that
+    converged and none of this happened has ``(None, None)``. Non-finite errors (gaps of a
+    recording) neither converge nor diverge."""
     B, n = err.shape
-    below = err < m.converged_error
+    with np.errstate(invalid="ignore"):
+        below = err < m.converged_error
+        above = err > m.failure_error
     converged = np.any(below, axis=1)
     k0 = np.argmax(below, axis=1)[:, None]
     win = max(1, int(round(m.saturation_window * rate)))
@@ -119,10 +145,34 @@ def failure_times(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metr
     head = min(win - 1, n)
     lo = np.concatenate([np.repeat(csum[:, :1], head, axis=1), csum[:, :n - head]], axis=1)
     share = (csum[:, 1:] - lo) / win
-    bad = (k >= k0) & ((err > m.failure_error) | (full & (share > m.saturation_share)))
+    bad = (k >= k0) & (above | (full & (share > m.saturation_share)))
     hit = converged & np.any(bad, axis=1)
     first = np.argmax(bad, axis=1)
-    return [float(t[first[b]]) if hit[b] else None for b in range(B)]
+    if valid is None:
+        lost, lost_at, none_valid = np.zeros(B, dtype=bool), np.zeros(B, dtype=int), np.zeros(B, dtype=bool)
+    else:
+        ok = np.asarray(valid, dtype=bool).reshape(B, n)
+        # frames since the last valid one (k + 1 before the first): more than a window is a loss
+        since = k - np.maximum.accumulate(np.where(ok, k, -1), axis=1)
+        gap = since > win
+        lost, lost_at, none_valid = np.any(gap, axis=1), np.argmax(gap, axis=1), ~np.any(ok, axis=1)
+    out: list[tuple[float | None, str | None]] = []
+    for b in range(B):
+        if hit[b] and not (lost[b] and lost_at[b] < first[b]):
+            out.append((float(t[first[b]]), "diverged" if above[b, first[b]] else "saturated"))
+        elif lost[b] or none_valid[b]:
+            out.append((float(t[lost_at[b] if lost[b] else n - 1]), "no measurements"))
+        elif not converged[b]:
+            out.append((float(t[n - 1]), "never converged"))
+        else:
+            out.append((None, None))
+    return out
+
+
+def failure_counts(reasons: Iterable[str | None]) -> dict[str, int]:
+    """How many runs failed for each reason (in :data:`FAILURE_REASONS` order; ``None``: no failure)."""
+    got = [r for r in reasons if r is not None]
+    return {r: got.count(r) for r in FAILURE_REASONS if r in got}
 
 
 def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
@@ -157,7 +207,8 @@ def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
     for j in range(ex.shape[1]):
         w = np.stack([series["weights_x"][:, j], series["weights_y"][:, j]], axis=1)  # (T, 2, 2)
         followers.append(follower_metrics(
-            t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate))
+            t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate,
+            valid=series["valid"]))
     out = run_summary(followers, s, t, series["valid"], truth, series.get("min_distance"))
     form = formation_of(s)
     if any(p != 0 for p in form.parents):

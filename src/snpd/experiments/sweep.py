@@ -70,7 +70,7 @@ def metric_columns(last: str = window_key(DEFAULT_WINDOW)) -> tuple[str, ...]:
         "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
         "rms_error_all_m", f"rms_error_{last}_m", f"max_error_{last}_m", "final_error_m",
         "saturation_all", f"saturation_{last}", "failure_time_s", "failed", "frames_valid_fraction",
-        "min_distance_m",
+        "min_distance_m", "failure_reason",
     )
 
 
@@ -262,7 +262,7 @@ def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
         "saturation_all": summary["saturation_fraction"]["all"],
         f"saturation_{last}": summary["saturation_fraction"][last],
         "failure_time_s": ft, "failed": int(ft is not None), "frames_valid_fraction": summary["frames_valid_fraction"],
-        "min_distance_m": summary.get("min_distance_m"),
+        "min_distance_m": summary.get("min_distance_m"), "failure_reason": summary["failure_reason"],
     }
 
 

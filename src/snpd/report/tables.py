@@ -22,6 +22,7 @@ __all__ = ["comparison_table", "read_results", "aggregate", "write_aggregate", "
 # the per-point means of a sweep; {last} is the sweep's windowed key (snpd.report.keys)
 MEAN_METRICS = ("final_w1_x", "final_w1_y", "final_w2_x", "rms_error_{last}_m", "saturation_{last}", "saturation_all")
 FIRST_METRIC = "final_w1_x"
+TEXT_COLUMNS = ("failure_reason",)
 
 
 def _fmt(v: Any, spec: str = ".4f") -> str:
@@ -45,6 +46,8 @@ def comparison_table(summaries: Mapping[str, dict[str, Any]]) -> str:
         (f"saturated, {span}", lambda s: f"{100 * s['saturation_fraction'][last]:.1f} %"),
         ("failure time [s]", lambda s: _fmt(s["failure_time_s"], ".1f")),
     ]
+    if any(sm.get("failure_reason") for sm in summaries.values()):  # why (snpd.experiments.metrics.failures)
+        rows.append(("failure reason", lambda s: s.get("failure_reason") or "-"))
     # with several followers the rows above are follower 1's
     if any(len(sm.get("followers", [])) > 1 for sm in summaries.values()):
         rows += [
@@ -69,7 +72,8 @@ def read_results(path: str | Path) -> tuple[list[str], list[dict[str, Any]]]:
     with Path(path).open(newline="") as fh:
         reader = csv.DictReader(fh)
         cols = list(reader.fieldnames or [])
-        rows = [{k: (None if v == "" else float(v)) for k, v in row.items()} for row in reader]
+        # every column is a number but the failure reason (a word, snpd.experiments.metrics.failures)
+        rows = [{k: (None if v == "" else v if k in TEXT_COLUMNS else float(v)) for k, v in row.items()} for row in reader]
     rows.sort(key=lambda r: r["run_id"])
     params = cols[cols.index("seed") + 1: cols.index(FIRST_METRIC)]
     return params, rows
