@@ -136,3 +136,100 @@ def test_compare_counts_the_reasons(tmp_path, capsys):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["failure_reasons"]["regularized"] == {"no measurements": 2}
     assert summary["metrics"]["regularized"]["failure_time"]["n"] == 2
+
+
+def test_recording_gaps_do_not_count_as_convergence():
+    from snpd.experiments.metrics import follower_metrics
+
+    err = np.full(T.size, np.nan)  # a recording that lost the robots after its first sample
+    err[0] = 0.5
+    one = follower_metrics(T, err, np.zeros(T.size, dtype=bool), np.zeros((2, 2)), np.zeros((2, 2)), Metrics(), RATE)
+    assert one["failure_reason"] == "never converged"  # the gaps were read as errors of 0 m: "converged"
+
+
+# --- nonsense rejected before anything runs, with the key path -----------------------------------
+
+def _config(tmp_path, text):
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("config, key", [
+    ({"metrics": {"converged_error": 0.1}}, "metrics.converged_error"),
+    ({"metrics": {"converged_error": 0.2, "failure_error": 0.1}}, "metrics.converged_error"),
+    ({"duration": 5.0, "metrics": {"last_window": 6.0}}, "metrics.last_window"),
+    ({"formation_switches": [{"time": 5.0, "shape": "column"}]}, "formation_switches"),
+    ({"formation": {"shape": "wedge", "followers": 2}, "formation_switches": [{"time": -1.0, "shape": "column"}]},
+     "formation_switches[0].time"),
+    ({"duration": 10.0, "disturbances": [{"start": 10.0, "duration": 1.0}]}, "disturbances[0].start"),
+])
+def test_nonsense_scenarios_are_rejected_with_the_key(tmp_path, capsys, config, key):
+    out = tmp_path / "out"
+    code = main(["reproduce", "--config", str(_config(tmp_path, yaml.safe_dump(config))), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and f"error: {key}=" in err
+    assert not out.exists()
+
+
+def test_a_window_as_long_as_the_run_and_the_default_window_on_a_short_run_are_fine():
+    assert scenario_from_dict({"duration": 5.0, "metrics": {"last_window": 5.0}}).metrics.last_window == 5.0
+    assert scenario_from_dict({"duration": 5.0}).metrics.last_window == 10.0  # the whole run, as documented
+
+
+@pytest.mark.parametrize("text, key, lines", [
+    ("duration: 10\nseed: 1\nduration: 20\n", "duration", "lines 1 and 3"),
+    ("camera:\n  noise_xy: 0.001\n  rate: 30\n  noise_xy: 0.002\n", "camera.noise_xy", "lines 2 and 4"),
+    ("disturbances:\n  - {start: 1, duration: 1, start: 2}\n", "disturbances[0].start", "lines 2 and 2"),
+])
+def test_duplicate_yaml_keys_are_rejected_with_key_and_lines(tmp_path, capsys, text, key, lines):
+    code = main(["reproduce", "--config", str(_config(tmp_path, text)), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"error: {key}=" in err and lines in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_yaml_anchors_and_merge_keys_are_still_read(tmp_path):
+    from snpd.experiments.config import read_config_file
+
+    text = "base: &b {rate: 30}\ncamera:\n  <<: *b\n  noise_xy: 0.001\n"
+    assert read_config_file(_config(tmp_path, text))["camera"] == {"rate": 30, "noise_xy": 0.001}
+
+
+@pytest.mark.parametrize("spec, key", [
+    ({"seeds": [0, 0]}, "sweep.seeds[1]"),
+    ({"seeds": [3, 1, 3]}, "sweep.seeds[2]"),
+    ({"grid": {"controller.neuron.lam": [0.0, 0.001, 0.0]}}, "sweep.grid.controller.neuron.lam[2]"),
+    ({"grid": {"noise": {"camera.noise_xy": [0.001, 0.001], "camera.noise_theta": [0.01, 0.01]}}}, "sweep.grid.noise[1]"),
+])
+def test_repeated_sweep_seeds_and_points_are_rejected(tmp_path, capsys, spec, key):
+    out = tmp_path / "out"
+    code = main(["sweep", "--config", str(_config(tmp_path, yaml.safe_dump({"base": {"duration": 1.0}, **spec}))),
+                 "--out", str(out), "--no-progress"])
+    assert code == 2 and f"error: {key}=" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_chunk_zero_is_rejected(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["sweep", "--preset", "lambda", "--out", str(out), "--chunk", "0", "--no-progress"])
+    assert code == 2 and "error: --chunk=0" in capsys.readouterr().err
+    assert not out.exists()
+    from snpd.experiments.config import ConfigError
+    from snpd.experiments.sweep import load_sweep, run_sweep
+
+    with pytest.raises(ConfigError) as info:
+        run_sweep(load_sweep({"base": {"duration": 1.0}}), out, chunk_size=0, progress=False, engine="numpy")
+    assert info.value.name == "--chunk" and not out.exists()
+
+
+@pytest.mark.parametrize("config, key", [
+    ({"disturbances": []}, "disturbances"),
+    ({"disturbances": [{"start": 70.0, "duration": 3.0}]}, "disturbances[0].start"),  # the run is 60 s
+    ({"disturbances": [{"start": 54.0, "duration": 3.0}]}, "disturbances[0]"),  # ends at 57 s: not 5 s to settle
+])
+def test_disturbance_experiment_needs_a_slip_inside_the_run(tmp_path, capsys, config, key):
+    out = tmp_path / "out"
+    code = main(["experiment", "disturbance", "--config", str(_config(tmp_path, yaml.safe_dump(config))), "--out", str(out)])
+    assert code == 2 and f"error: {key}=" in capsys.readouterr().err
+    assert not out.exists()

@@ -9,10 +9,15 @@ __all__ = ["register", "cmd_disturbance"]
 
 
 def cmd_disturbance(args: argparse.Namespace) -> int:
-    from snpd.experiments.config import read_config_file, scenario_from_dict, merge
+    from snpd.experiments.config import ConfigError, read_config_file, scenario_from_dict, merge
     from snpd.experiments.disturbance import DEFAULT_DURATION, run_disturbance
 
     data = read_config_file(args.config) if args.config else {}
+    if data.get("disturbances", None) == []:
+        # an experiment about recovering from a slip has nothing to measure without one: an error, not
+        # the default slip in its place (which is what leaving the key out gives)
+        raise ConfigError("disturbances", [], "the disturbance experiment needs a slip: give one, or leave the key "
+                          "out for the default (follower 1's right wheel, 20-23 s)")
     overrides: dict = {"duration": args.duration or data.get("duration", DEFAULT_DURATION)}
     if args.camera:
         overrides["camera_kind"] = args.camera

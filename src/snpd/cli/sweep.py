@@ -22,6 +22,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ConfigError("--config/--preset", None, "give exactly one of --config FILE or --preset NAME")
     if args.workers < 1:
         raise ConfigError("--workers", args.workers, "must be >= 1")
+    if args.chunk is not None and args.chunk < 1:
+        raise ConfigError("--chunk", args.chunk, "must be >= 1 (runs per task)")
     if args.preset is not None and args.preset not in PRESETS:
         raise ConfigError("--preset", args.preset, f"unknown preset; known: {', '.join(PRESETS)}")
     spec = load_sweep(args.preset if args.preset else args.config)

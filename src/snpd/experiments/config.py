@@ -388,7 +388,9 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise ConfigError("--config", str(p), "no such file")
     try:
-        loaded = yaml.safe_load(p.read_text())
+        text = p.read_text()
+        _no_duplicate_keys(yaml.compose(text, Loader=yaml.SafeLoader), "", str(p))
+        loaded = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError("--config", str(p), f"is not valid YAML: {exc}") from exc
     if loaded is None:
@@ -398,6 +400,28 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
     if set(loaded) == {"snpd"} and isinstance(loaded["snpd"], dict):
         loaded = loaded["snpd"]
     return loaded
+
+
+def _no_duplicate_keys(node: Any, path: str, source: str, seen: set[int] | None = None) -> None:
+    """Reject a key given twice in one mapping (YAML keeps the last one silently)."""
+    seen = set() if seen is None else seen
+    if node is None or id(node) in seen:  # an alias points at a node already checked
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        lines: dict[str, int] = {}
+        for key, value in node.value:
+            name = str(key.value) if isinstance(key, yaml.ScalarNode) else None
+            full = f"{path}.{name}" if path else str(name)
+            if name is not None and name != "<<":
+                if name in lines:
+                    raise ConfigError(full, source, f"is given twice (lines {lines[name]} and "
+                                      f"{key.start_mark.line + 1}); give each key once")
+                lines[name] = key.start_mark.line + 1
+            _no_duplicate_keys(value, full, source, seen)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            _no_duplicate_keys(item, f"{path}[{i}]", source, seen)
 
 
 def load_scenario(path: str | Path | None, overrides: dict[str, Any] | None = None) -> Scenario:

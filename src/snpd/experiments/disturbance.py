@@ -30,9 +30,10 @@ __all__ = ["DEFAULT_DISTURBANCE", "run_disturbance", "disturbance_metrics"]
 # formation has settled), and 60 s in all, so that recovery (or its absence) is seen for 37 s
 DEFAULT_DISTURBANCE = {"robot": 1, "wheel": "right", "start": 20.0, "duration": 3.0, "slip": 1.0}
 DEFAULT_DURATION = 60.0
+SETTLE = 5.0  # s after the slip before the recovery is measured (chosen)
 
 
-def disturbance_metrics(series: dict[str, np.ndarray], dist: dict[str, Any], settle: float = 5.0) -> dict[str, Any]:
+def disturbance_metrics(series: dict[str, np.ndarray], dist: dict[str, Any], settle: float = SETTLE) -> dict[str, Any]:
     """Errors of follower ``robot`` after the disturbance: true (ground truth) and believed (what the
     controller measured), RMS from ``settle`` s after its end to the end of the run."""
     t = series["t"]
@@ -59,12 +60,17 @@ def disturbance_metrics(series: dict[str, np.ndarray], dist: dict[str, Any], set
 
 
 def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Path | None = None) -> dict[str, Any]:
-    """Run the camera and the odometry variants; write both run folders, the figure and summary.json."""
+    """Run the camera and the odometry variants; write both run folders, the figure and summary.json.
+    Without a disturbance the default slip (:data:`DEFAULT_DISTURBANCE`) is used."""
     if not scenario.disturbances:
         scenario = replace(scenario, disturbances=(dict(DEFAULT_DISTURBANCE),))
     if scenario.camera_kind == "odometry":
         raise ParameterError("camera_kind", "odometry", "the camera variant needs 'model' or 'render'")
     dist = to_plain(scenario.disturbances[0])
+    end = float(dist["start"]) + float(dist["duration"]) + SETTLE
+    if end >= scenario.duration:  # else the errors after the slip are taken over nothing
+        raise ParameterError("disturbances[0]", dist, f"the slip must end at least {SETTLE:g} s (the settling the metrics "
+                             f"skip) before the run does ({scenario.duration:g} s); it would need {end:g} s")
     out = Path(out_dir)
     variants = {"camera": scenario, "odometry": replace(scenario, camera_kind="odometry")}
     runs, top = {}, {}

@@ -40,6 +40,9 @@ class Metrics:
         if share > 1:
             raise ParameterError("metrics.saturation_share", self.saturation_share, "must be in (0, 1]")
         object.__setattr__(self, "saturation_share", share)
+        if self.converged_error >= self.failure_error:  # every converged run would fail at once
+            raise ParameterError("metrics.converged_error", self.converged_error,
+                                 f"must be smaller than metrics.failure_error ({self.failure_error:g})")
 
 
 def failure_time(t: np.ndarray, err: np.ndarray, saturated: np.ndarray, m: Metrics, rate: float,

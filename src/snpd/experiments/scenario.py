@@ -157,6 +157,7 @@ class Scenario:
             if len(refs) not in (1, n):
                 raise ParameterError("controller.reference", self.controller.reference,
                                      f"needs one (x*, y*) pair or one per follower ({n})")
+        self._check_times()
         form = formation_of(self)
         # a preset switch without a follower count has the formation's: the resolved config says so
         object.__setattr__(self, "formation_switches", tuple(
@@ -170,6 +171,22 @@ class Scenario:
                                      f"must be a robot index 0..{form.n} (0: the lead robot)")
         if fi.ndim == 2 and fi.shape[0] != form.n:
             raise ParameterError("follower_initial", self.follower_initial, f"needs one (x, y, theta) per follower ({form.n})")
+
+    def _check_times(self) -> None:
+        """What the run's length makes meaningless: found before the run, not as a wrong result."""
+        m = self.metrics
+        # the default window on a shorter run is the whole run (its last_10s keys equal "all")
+        if m.last_window > self.duration and m.last_window != Metrics().last_window:
+            raise ParameterError("metrics.last_window", m.last_window, f"must not be longer than the run (duration {self.duration:g} s)")
+        if self.formation_switches and self.formation is None:
+            raise ParameterError("formation_switches", [sw.time for sw in self.formation_switches],
+                                 "switch a formation: give 'formation' too")
+        for i, sw in enumerate(self.formation_switches):
+            if sw.time < 0:
+                raise ParameterError(f"formation_switches[{i}].time", sw.time, "must be >= 0 s (the run starts at 0)")
+        for i, d in enumerate(self.disturbances):
+            if d.start >= self.duration:
+                raise ParameterError(f"disturbances[{i}].start", d.start, f"must be before the run ends (duration {self.duration:g} s)")
 
 
 def with_lambda(s: Scenario, lam: float) -> Scenario:

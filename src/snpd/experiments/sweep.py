@@ -158,12 +158,19 @@ class SweepSpec:
                 raise ParameterError(f"sweep.grid.{name}", axis, "must be a non-empty list of values")
             else:
                 grid[name] = tuple(axis)
+            values = list(zip(*grid[name].values())) if isinstance(axis, dict) else list(grid[name])
+            for i, v in enumerate(values):  # a repeated point would be aggregated as one with twice the runs
+                if v in values[:i]:
+                    raise ParameterError(f"sweep.grid.{name}[{i}]", v, f"repeats sweep.grid.{name}[{values.index(v)}]; give each value once")
         object.__setattr__(self, "grid", grid)
         seeds = self.seeds
         if isinstance(seeds, (list, tuple)):
             if not seeds:
                 raise ParameterError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
             seeds = tuple(integer(f"sweep.seeds[{i}]", s, 0) for i, s in enumerate(seeds))
+            for i, seed in enumerate(seeds):  # a repeated seed repeats a run and counts it twice
+                if seed in seeds[:i]:
+                    raise ParameterError(f"sweep.seeds[{i}]", seed, f"repeats sweep.seeds[{seeds.index(seed)}]; give each seed once")
         else:
             seeds = tuple(range(integer("sweep.seeds", seeds, 1, "must be a count >= 1 or a list of integer seeds >= 0")))
         object.__setattr__(self, "seeds", seeds)
@@ -332,6 +339,8 @@ def run_sweep(
     Raises :class:`ConfigError` before anything runs if the spec is invalid, or if ``resume`` finds a
     different sweep in ``out_dir``.
     """
+    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ConfigError("--chunk", chunk_size, "must be an integer >= 1 (runs per task)")
     runs, scenarios = expanded or expand(spec)
     cols = _columns(runs, scenarios)  # checked before anything is written
     try:  # decided (and checked) before anything is written
