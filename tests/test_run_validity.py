@@ -233,3 +233,20 @@ def test_disturbance_experiment_needs_a_slip_inside_the_run(tmp_path, capsys, co
     code = main(["experiment", "disturbance", "--config", str(_config(tmp_path, yaml.safe_dump(config))), "--out", str(out)])
     assert code == 2 and f"error: {key}=" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_resume_refuses_a_results_file_with_other_columns(tmp_path):
+    from snpd.experiments.config import ConfigError
+    from snpd.experiments.sweep import load_sweep, run_sweep
+
+    spec = load_sweep({"base": {"duration": 1.0}, "seeds": 3})
+    out = tmp_path / "out"
+    results = run_sweep(spec, out, progress=False, engine="numpy", chunk_size=1)
+    lines = results.read_text().splitlines(keepends=True)
+    # as a version without the failure_reason column wrote it, interrupted after one run
+    old = [",".join(line.rstrip("\r\n").split(",")[:-1]) + "\r\n" for line in lines[:2]]
+    results.write_bytes("".join(old).encode())
+    with pytest.raises(ConfigError) as info:
+        run_sweep(spec, out, resume=True, progress=False, engine="numpy")
+    assert info.value.name == "--resume"
+    assert results.read_bytes() == "".join(old).encode()  # nothing appended

@@ -356,6 +356,12 @@ def run_sweep(
         previous = yaml.safe_load(spec_file.read_text())
         if previous != json.loads(json.dumps(stored)):
             raise ConfigError("--resume", str(spec_file), "the stored sweep differs from this one; use another --out")
+    if resume and results.is_file():
+        with results.open(newline="") as fh:
+            header = next(csv.reader(fh), [])
+        if header != cols:  # e.g. written by a version with other metric columns: rows would not line up
+            raise ConfigError("--resume", str(results), f"has other columns than this sweep writes ({len(header)} "
+                              f"against {len(cols)}); use another --out")
     out.mkdir(parents=True, exist_ok=True)
     spec_file.write_text(yaml.safe_dump(json.loads(json.dumps(stored)), sort_keys=False))
     done = _read_done(results)
