@@ -24,8 +24,8 @@ __all__ = [
 @dataclass(frozen=True)
 class Metrics:
     """Thresholds of the metrics (the ``metrics:`` section). All chosen; ``failure`` follows the
-    definition in the README (:func:`failure_time`). Errors in m, windows in s; all > 0, and
-    ``saturation_share`` is a share of the window in (0, 1]."""
+    definition in the README (:func:`failures`). Errors in m, windows in s; all > 0, and
+    ``saturation_share`` is a share of the window in (0, 1]; ``converged_error < failure_error``."""
 
     converged_error: float = 0.02
     failure_error: float = 0.1
