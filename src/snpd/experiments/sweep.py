@@ -70,7 +70,7 @@ def metric_columns(last: str = window_key(DEFAULT_WINDOW)) -> tuple[str, ...]:
         "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y", "max_w1_x", "max_w1_y",
         "rms_error_all_m", f"rms_error_{last}_m", f"max_error_{last}_m", "final_error_m",
         "saturation_all", f"saturation_{last}", "failure_time_s", "failed", "frames_valid_fraction",
-        "min_distance_m",
+        "min_distance_m", "failure_reason",
     )
 
 
@@ -158,12 +158,19 @@ class SweepSpec:
                 raise ParameterError(f"sweep.grid.{name}", axis, "must be a non-empty list of values")
             else:
                 grid[name] = tuple(axis)
+            values = list(zip(*grid[name].values())) if isinstance(axis, dict) else list(grid[name])
+            for i, v in enumerate(values):  # a repeated point would be aggregated as one with twice the runs
+                if v in values[:i]:
+                    raise ParameterError(f"sweep.grid.{name}[{i}]", v, f"repeats sweep.grid.{name}[{values.index(v)}]; give each value once")
         object.__setattr__(self, "grid", grid)
         seeds = self.seeds
         if isinstance(seeds, (list, tuple)):
             if not seeds:
                 raise ParameterError("sweep.seeds", seeds, "must be a count >= 1 or a list of integer seeds >= 0")
             seeds = tuple(integer(f"sweep.seeds[{i}]", s, 0) for i, s in enumerate(seeds))
+            for i, seed in enumerate(seeds):  # a repeated seed repeats a run and counts it twice
+                if seed in seeds[:i]:
+                    raise ParameterError(f"sweep.seeds[{i}]", seed, f"repeats sweep.seeds[{seeds.index(seed)}]; give each seed once")
         else:
             seeds = tuple(range(integer("sweep.seeds", seeds, 1, "must be a count >= 1 or a list of integer seeds >= 0")))
         object.__setattr__(self, "seeds", seeds)
@@ -262,7 +269,7 @@ def flatten_summary(summary: dict[str, Any]) -> dict[str, Any]:
         "saturation_all": summary["saturation_fraction"]["all"],
         f"saturation_{last}": summary["saturation_fraction"][last],
         "failure_time_s": ft, "failed": int(ft is not None), "frames_valid_fraction": summary["frames_valid_fraction"],
-        "min_distance_m": summary.get("min_distance_m"),
+        "min_distance_m": summary.get("min_distance_m"), "failure_reason": summary["failure_reason"],
     }
 
 
@@ -332,6 +339,8 @@ def run_sweep(
     Raises :class:`ConfigError` before anything runs if the spec is invalid, or if ``resume`` finds a
     different sweep in ``out_dir``.
     """
+    if chunk_size is not None and (isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ConfigError("--chunk", chunk_size, "must be an integer >= 1 (runs per task)")
     runs, scenarios = expanded or expand(spec)
     cols = _columns(runs, scenarios)  # checked before anything is written
     try:  # decided (and checked) before anything is written
@@ -347,6 +356,12 @@ def run_sweep(
         previous = yaml.safe_load(spec_file.read_text())
         if previous != json.loads(json.dumps(stored)):
             raise ConfigError("--resume", str(spec_file), "the stored sweep differs from this one; use another --out")
+    if resume and results.is_file():
+        with results.open(newline="") as fh:
+            header = next(csv.reader(fh), [])
+        if header != cols:  # e.g. written by a version with other metric columns: rows would not line up
+            raise ConfigError("--resume", str(results), f"has other columns than this sweep writes ({len(header)} "
+                              f"against {len(cols)}); use another --out")
     out.mkdir(parents=True, exist_ok=True)
     spec_file.write_text(yaml.safe_dump(json.loads(json.dumps(stored)), sort_keys=False))
     done = _read_done(results)
