@@ -69,7 +69,9 @@ def test_chain_holds_and_switches_on_the_formation_topic(tmp_path, ros_env):
     rel1 = np.stack(offset_point(relative_pose(pose["tb3_0"], pose["tb3_1"]), 0.1), axis=-1)
     rel2 = np.stack(offset_point(relative_pose(pose["tb3_1"], pose["tb3_2"]), 0.1), axis=-1)
     before = (t > t_switch - 4.0) & (t < t_switch - 0.5)
-    after = t > t_switch + 9.0
+    # the 3 s blend starts when a publish is first received (up to ~1 s after t_switch) and a loaded
+    # machine settles the 0.28 m reference step more slowly: judge the last few seconds
+    after = t > t_switch + 11.0
     assert before.sum() > 30 and after.sum() > 30
     # before the switch: both 0.6 m behind their own leader; after it: the new references
     assert np.max(np.linalg.norm(rel1[before] - [-0.6, 0.0], axis=1)) < 0.03
