@@ -11,7 +11,9 @@ leader's pose (the lead robot or another follower) and, behind a follower, takes
 sent to that follower as its feedforward. The references follow the config's
 ``formation_switches`` (times from the controller's start), and a JSON message on ``/formation``
 (std_msgs/String, e.g. ``{"shape": "line_abreast", "spacing": 0.5, "blend": 5}``) switches the shape
-now, the references moving smoothly over ``blend`` seconds; a switch must keep who follows whom.
+now, the references moving smoothly over ``blend`` seconds; a switch must keep who follows whom. A
+message is checked whole (:func:`snpd.ros.safety.formation_message`, :func:`~snpd.ros.safety.with_switch`)
+before the schedule is replaced: a rejected one changes nothing.
 
 Safety (the TurtleBot3 keeps its last command forever): zero is published at start, when a pose is
 non-finite or jumps impossibly, when the newest pose gets older than ``ros.stale_limit``, when the
@@ -31,9 +33,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from snpd.experiments.build import schedule_of
 from snpd.control.formation import FormationController, saturate
 from snpd.control.shapes import ReferenceSchedule
+from snpd.errors import ParameterError
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, flush_wait, run_node
-from snpd.ros.safety import PoseGate, is_stale
+from snpd.ros.safety import PoseGate, formation_message, is_stale, with_switch
 from snpd.ros.settings import Settings
 
 __all__ = ["FormationControllerNode", "main"]
@@ -76,8 +79,7 @@ class FormationControllerNode(SnpdNode):
             self.create_subscription(cv.PoseStamped, f"/{n}/pose", lambda m, n=n: self._on_pose(n, m), qos)
         if self.settings.scenario.controller.leader_velocity == "commanded":
             self.create_subscription(tw, f"/{self.leader}/cmd_vel", self._on_leader_cmd, qos)
-        if self.schedule is not None:
-            self.create_subscription(cv.String, "/formation", self._on_formation, qos)
+        self.create_subscription(cv.String, "/formation", self._on_formation, qos)  # without a formation: to say so
         self.create_timer(1.0 / r.watchdog_rate, self._watchdog)
         for f in self.followers:
             self._zero(f, "start: no pose yet", log=False)
@@ -123,25 +125,16 @@ class FormationControllerNode(SnpdNode):
         return out
 
     def _on_formation(self, msg) -> None:
-        import json
-
-        from snpd.control.shapes import FormationSwitch, formation_from_spec
-        from snpd.experiments.config import load
-
+        # checked whole, on a new schedule, before anything changes: a rejected message changes nothing
         try:
-            spec = json.loads(msg.data)
-            if not isinstance(spec, dict):
-                raise ValueError("must be a JSON object")
-            switch = load(FormationSwitch, {**spec, "time": 0.0}, "/formation")  # the time is now
-            blend = switch.blend
-            new = formation_from_spec(switch.formation, len(self.followers))
-            self.schedule.switches.append((self.now_s() - self.t0, new, blend))
-            ReferenceSchedule(self.schedule.start, self.schedule.switches)  # validates: same leaders, times
-        except (ValueError, TypeError) as exc:
-            if self.schedule.switches and self.schedule.switches[-1][0] == self.now_s() - self.t0:
-                self.schedule.switches.pop()
-            self.warn("formation_msg", f"rejected /formation {msg.data!r}: {exc}")
+            if self.schedule is None:
+                raise ParameterError("/formation", msg.data, "ignored: the config has no formation (add a formation: section)")
+            formation, blend = formation_message(msg.data, len(self.followers))
+            schedule = with_switch(self.schedule, self.now_s() - self.t0, formation, blend)
+        except ParameterError as exc:
+            self.warn(f"formation_msg:{exc.name}", f"rejected /formation {msg.data!r}: {exc}")
             return
+        self.schedule = schedule
         self.get_logger().info(f"formation switch: {msg.data} (blend {blend:g} s)")
 
     # --- control ----------------------------------------------------------------------------------

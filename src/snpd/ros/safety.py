@@ -2,18 +2,26 @@
 
 :class:`PoseGate` decides whether a measured pose may reach the controller (finite, stamped after
 the last accepted one, not in the future, no impossible jump); :func:`is_stale` is the watchdog's
-test; :class:`RateLimitedLog` logs each distinct reason at most once per period, counting the rest.
+test; :func:`formation_message` and :func:`with_switch` check a ``/formation`` message whole before the
+node changes anything; :class:`RateLimitedLog` logs each distinct reason at most once per period,
+counting the rest.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["RateLimitedLog", "PoseGate", "Verdict", "is_stale"]
+from snpd.control.shapes import Formation, FormationSwitch, ReferenceSchedule, formation_from_spec
+from snpd.errors import ParameterError
+
+__all__ = ["RateLimitedLog", "PoseGate", "Verdict", "is_stale", "formation_message", "with_switch"]
+
+TOPIC = "/formation"
 
 
 class RateLimitedLog:
@@ -92,3 +100,55 @@ def is_stale(newest_stamp: float | None, now: float, stale_limit: float, check_p
     if newest_stamp is None:
         return True
     return now + 2.0 * check_period - newest_stamp >= stale_limit
+
+
+def _no_duplicates(pairs: list[tuple[str, object]]) -> dict:
+    keys = [k for k, _ in pairs]
+    for k in keys:
+        if keys.count(k) > 1:  # json keeps the last silently; a robot command must not guess
+            raise ParameterError(f"{TOPIC}.{k}", [v for kk, v in pairs if kk == k], "duplicate key")
+    return dict(pairs)
+
+
+def formation_message(text: str, followers: int) -> tuple[Formation, float]:
+    """``(formation, blend)`` of a ``/formation`` message, JSON ``{shape, spacing, chain, followers,
+    blend}`` or ``{followers: [{leader, reference}, ...], blend}`` as a config's switch is written,
+    checked by the same :class:`FormationSwitch` loader; a preset without a follower count gets
+    ``followers``. Raises :class:`ParameterError` naming ``/formation.<key>`` and the value."""
+    from snpd.experiments.config import load
+
+    try:
+        spec = json.loads(text, object_pairs_hook=_no_duplicates)
+    except json.JSONDecodeError as exc:
+        raise ParameterError(TOPIC, text, f"is not JSON: {exc}") from None
+    if not isinstance(spec, dict):
+        raise ParameterError(TOPIC, spec, "must be a JSON object, e.g. {\"shape\": \"wedge\", \"blend\": 3}")
+    if "time" in spec:  # the message switches now; a time would be silently meaningless
+        raise ParameterError(f"{TOPIC}.time", spec["time"], "not accepted: a /formation message switches now "
+                             "(times belong to formation_switches in the config)")
+    switch = load(FormationSwitch, {**spec, "time": 0.0}, TOPIC)
+    count = switch.formation.followers  # before building it: a preset of 10^8 followers is no use either
+    count = len(count) if isinstance(count, tuple) else count
+    if count is not None and count != followers:
+        raise ParameterError(f"{TOPIC}.followers", count, f"must be {followers}, the followers driven")
+    try:
+        return formation_from_spec(switch.formation, followers), switch.blend
+    except ParameterError as exc:  # the core names its own key (formation.*): name the topic's
+        name = TOPIC + exc.name[len("formation"):] if exc.name.startswith("formation") else f"{TOPIC} ({exc.name})"
+        raise ParameterError(name, exc.value, exc.reason) from None
+
+
+def with_switch(schedule: ReferenceSchedule, t: float, formation: Formation, blend: float) -> ReferenceSchedule:
+    """A new schedule: ``schedule`` with the switch ``(t, formation, blend)`` put in time order (a
+    later one from the config still follows; one at the same time is replaced, the newer word
+    wins). ``schedule`` itself is never changed. Raises :class:`ParameterError` when the switch
+    would change who follows whom, or the number of followers."""
+    start = schedule.start
+    if len(formation.parents) != len(start.parents):
+        raise ParameterError(f"{TOPIC}.followers", len(formation.parents), f"must be {len(start.parents)}, the followers driven")
+    if formation.parents != start.parents:
+        raise ParameterError(TOPIC, formation.parents, f"must keep who follows whom: leaders {start.parents} "
+                             "(0 = the lead robot, j = follower j)")
+    kept = [s for s in schedule.switches if s[0] != t]
+    i = sum(1 for s in kept if s[0] < t)
+    return ReferenceSchedule(start, kept[:i] + [(t, formation, blend)] + kept[i:])

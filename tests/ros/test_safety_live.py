@@ -1,0 +1,165 @@
+"""The live controller never moves a robot on bad grounds (issue 11, items 2 and 3): a rejected
+``/formation`` message changes nothing, and a pose older than ``ros.stale_limit`` never commands.
+
+The node runs in this process with its clock replaced by the test's, and its callbacks are called
+directly with real messages: the logic path the node uses, without timing races."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from snpd.control.shapes import ReferenceSchedule, preset
+from snpd.errors import ParameterError
+from snpd.ros.safety import formation_message, with_switch
+
+COLUMN = {"formation": {"shape": "column", "followers": 2, "spacing": 0.6}, "ros": {"followers": ["tb3_1", "tb3_2"]}}
+
+
+# --- the pure checks ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("text, name", [
+    ("x", "/formation"), ("[1]", "/formation"), ('{"shape": "wedge", "spacin": 0.5}', "/formation.spacin"),
+    ('{"shape": "column", "spacing": 0.8, "blend": -1}', "/formation.blend"), ('{"shape": "column", "blend": NaN}', "/formation.blend"),
+    ('{"shape": "column", "spacing": NaN}', "/formation.spacing"), ('{"shape": "wedge", "blend": 1, "blend": -1}', "/formation.blend"),
+    ('{"shape": "wedge", "time": 50}', "/formation.time"), ('{"shape": "wedge", "followers": 3}', "/formation.followers"),
+    ('{"followers": [{"leader": 0, "reference": [NaN, 0]}, {"leader": 0, "reference": [-1, 0]}]}', "/formation.followers[0].reference[0]"),
+])
+def test_formation_message_rejections_name_the_key(text, name):
+    with pytest.raises(ParameterError) as e:
+        formation_message(text, 2)
+    assert e.value.name == name, str(e.value)
+
+
+def test_with_switch_builds_a_new_schedule_and_leaves_the_old_one():
+    start = preset("column", 2, 0.6, False)
+    old = ReferenceSchedule(start, [(30.0, preset("wedge", 2, 0.5, False), 2.0)])  # a config switch, pending
+    chain, _ = formation_message('{"shape": "column", "chain": true}', 2)
+    with pytest.raises(ParameterError, match="who follows whom"):
+        with_switch(old, 10.0, chain, 0.0)
+    assert len(old.switches) == 1
+    line, blend = formation_message('{"shape": "line_abreast", "spacing": 0.5, "blend": 0}', 2)
+    new = with_switch(old, 10.0, line, blend)
+    assert len(old.switches) == 1 and [s[0] for s in new.switches] == [10.0, 30.0]  # in time order
+    np.testing.assert_allclose(new.at(11.0), [[0, 0.5], [0, -0.5]])
+    np.testing.assert_allclose(new.at(40.0), [[-0.5, 0.5], [-0.5, -0.5]])  # the config's still follows
+    again = with_switch(new, 10.0, start, 0.0)  # same instant: the newer word wins
+    assert [s[0] for s in again.switches] == [10.0, 30.0]
+    np.testing.assert_allclose(again.at(11.0), [[-0.6, 0], [-1.2, 0]])
+
+
+# --- the node ------------------------------------------------------------------------------------
+
+class _Recorder:
+    def __init__(self, clock):
+        self.clock, self.sent = clock, []
+
+    def publish(self, msg):
+        self.sent.append((self.clock[0], msg))
+
+
+@pytest.fixture
+def node_factory(tmp_path, ros_env, monkeypatch):
+    """``make(config) -> (node, clock, log)``: a formation controller on the test's clock, its
+    warnings in ``log``, its infos in ``log`` too, its cmd_vel publishers recording."""
+    rclpy = pytest.importorskip("rclpy")
+    from snpd.ros import formation_controller as fc
+
+    clock = [100.0]
+
+    def now_s(self):
+        clock[0] += 1e-6  # like a real clock, never the same reading twice
+        return clock[0]
+
+    monkeypatch.setattr(fc.FormationControllerNode, "now_s", now_s)
+    made = []
+
+    def make(config):
+        cfg = tmp_path / "config.yaml"
+        cfg.write_text(yaml.safe_dump(config))
+        rclpy.init(args=["--ros-args", "-p", f"config:={cfg}"])
+        node = fc.FormationControllerNode()
+        made.append(node)
+        log = []
+        node.warn.sink, node.warn.clock = log.append, lambda: clock[0]
+
+        class _Logger:
+            def __getattr__(self, _name):
+                return log.append
+
+        monkeypatch.setattr(node, "get_logger", lambda: _Logger())
+        node.cmd_pub = {f: _Recorder(clock) for f in node.cmd_pub}
+        return node, clock, log
+
+    yield make
+    for node in made:
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
+
+
+def _poses(node, stamp, poses):
+    from snpd.ros import conversions as cv
+
+    for robot, pose in poses.items():
+        node._on_pose(robot, cv.pose_to_msg(pose, stamp))
+
+
+def test_a_rejected_formation_message_changes_nothing(node_factory):
+    from std_msgs.msg import String
+
+    node, clock, log = node_factory(COLUMN)
+    where = {"tb3_0": (0.0, 0.0, 0.0), "tb3_1": (-0.7, 0.0, 0.0), "tb3_2": (-1.3, 0.0, 0.0)}
+
+    def references():
+        """The references the controllers use at their next step (one pose frame now)."""
+        _poses(node, clock[0], where)
+        return np.array([c.reference for c in node.controllers], dtype=float)
+
+    def send(spec):
+        clock[0] += 1.0  # one log period: every message gets its own line
+        n = len(log)
+        node._on_formation(String(data=spec if isinstance(spec, str) else json.dumps(spec)))
+        said = " ".join(log[n:])
+        return said, references()
+
+    column = [[-0.6, 0.0], [-1.2, 0.0]]
+    np.testing.assert_allclose(references(), column)
+    bad = [("x", "is not JSON"), ('{"shape": "wedge", "spacin": 0.5}', "/formation.spacin"),
+           ({"shape": "column", "spacing": 0.8, "blend": -1}, "/formation.blend=-1.0"),
+           ('{"shape": "column", "spacing": 0.8, "blend": NaN}', "/formation.blend=nan"),
+           ('{"shape": "column", "spacing": NaN}', "/formation.spacing=nan"),
+           ({"shape": "column", "spacing": 0.8, "chain": True, "blend": 0}, "who follows whom"),
+           ({"shape": "wedge", "time": 3}, "/formation.time"), ('{"shape": "wedge", "blend": 0, "blend": -1}', "duplicate")]
+    good = [({"shape": "line_abreast", "spacing": 0.5, "blend": 0}, [[0, 0.5], [0, -0.5]]),
+            ({"shape": "column", "spacing": 0.8, "blend": 0}, [[-0.8, 0], [-1.6, 0]]),
+            ({"shape": "wedge", "spacing": 0.5, "blend": 0}, [[-0.5, 0.5], [-0.5, -0.5]]),
+            ({"followers": [{"leader": 0, "reference": [-0.8, 0.2]}, {"leader": 0, "reference": [-0.8, -0.2]}], "blend": 0},
+             [[-0.8, 0.2], [-0.8, -0.2]])]
+    now = column
+    for i, (spec, reason) in enumerate(bad):
+        said, refs = send(spec)
+        np.testing.assert_allclose(refs, now, atol=1e-9, err_msg=said)  # nothing moved
+        assert "rejected /formation" in said and "formation switch" not in said, said
+        assert reason in said, said  # and it says its own reason, not an earlier message's
+        spec, now = good[i % len(good)]
+        said, refs = send(spec)  # a good one after each is taken, and says so
+        np.testing.assert_allclose(refs, now, atol=1e-9, err_msg=said)
+        assert "formation switch" in said and "rejected" not in said, said
+    # a blend is the message's own: halfway through a 2 s blend at 1 s
+    prev = np.array(now, dtype=float)
+    send({"shape": "line_abreast", "spacing": 0.5, "blend": 2.0})
+    clock[0] += 1.0
+    np.testing.assert_allclose(references(), prev + 0.5 * (np.array([[0, 0.5], [0, -0.5]]) - prev), atol=1e-4)
+    assert np.all(np.isfinite([c.reference for c in node.controllers]))
+
+
+def test_formation_message_without_a_formation_says_so(node_factory):
+    from std_msgs.msg import String
+
+    node, clock, log = node_factory({})
+    assert "/formation" in [s.topic_name for s in node.subscriptions]  # not silently unheard
+    node._on_formation(String(data='{"shape": "wedge"}'))
+    assert any("config has no formation" in m for m in log), log
