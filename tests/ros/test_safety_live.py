@@ -163,3 +163,48 @@ def test_formation_message_without_a_formation_says_so(node_factory):
     assert "/formation" in [s.topic_name for s in node.subscriptions]  # not silently unheard
     node._on_formation(String(data='{"shape": "wedge"}'))
     assert any("config has no formation" in m for m in log), log
+
+
+def _cmds(node, f="tb3_1"):
+    from snpd.ros import conversions as cv
+
+    return [(t, *cv.twist_from_msg(m)) for t, m in node.cmd_pub[f].sent]
+
+
+def test_no_command_from_a_pose_older_than_the_stale_limit(node_factory):
+    """A pose source paused for 2.1 s (SIGSTOP), then resumed (SIGCONT): the frames it exposed
+    before and during the pause arrive in a burst. None of them commands; fresh ones do again."""
+    node, clock, log = node_factory({"follower_initial": [-0.7, 0.3, 0.0]})
+    limit, dt = node.settings.ros.stale_limit, 1.0 / 30
+    where = {"tb3_0": (0.0, 0.0, 0.0), "tb3_1": (-0.7, 0.3, 0.0)}
+    used = []  # (now, stamp of the poses, v, w) of every command published after a pose frame
+
+    def frame(stamp):
+        n = len(node.cmd_pub["tb3_1"].sent)
+        _poses(node, stamp, where)
+        used.extend((t, stamp, v, w) for t, v, w in _cmds(node)[n:])
+
+    for k in range(15):  # running: each frame arrives 30 ms after its exposure
+        clock[0] = 100.0 + k * dt + 0.03
+        frame(100.0 + k * dt)
+        node._watchdog()
+    assert any(v != 0 or w != 0 for _, _, v, w in used), "the follower never moved: the test would prove nothing"
+    paused_at = clock[0]
+    for k in range(1, 106):  # paused: only the watchdog runs, every 20 ms
+        clock[0] = paused_at + 0.02 * k
+        node._watchdog()
+    assert _cmds(node)[-1][1:] == (0.0, 0.0)
+    resumed = clock[0]
+    burst = [100.0 + k * dt for k in range(15, 77)]  # exposed before and during the pause
+    for i, stamp in enumerate(burst):
+        clock[0] = resumed + 0.001 * i
+        frame(stamp)
+    for k in range(5):  # fresh frames again
+        clock[0] += dt
+        frame(clock[0] - 0.03)
+    moving = [(t, s) for t, s, v, w in used if v != 0 or w != 0]
+    stale = [(t, s) for t, s in moving if t - s >= limit]
+    assert not stale, f"non-zero commands from poses this old (s): {[round(t - s, 3) for t, s in stale]}"
+    assert moving[-1][0] > resumed, "control did not resume on fresh poses"
+    assert any("no control step from poses stamped" in m for m in log), log
+    assert all(math.isfinite(x) for _, _, v, w in used for x in (v, w))

@@ -17,7 +17,8 @@ before the schedule is replaced: a rejected one changes nothing.
 
 Safety (the TurtleBot3 keeps its last command forever): zero is published at start, when a pose is
 non-finite or jumps impossibly, when the newest pose gets older than ``ros.stale_limit``, when the
-controller raises, and on shutdown. Out-of-order and future stamps are dropped. Every rejection
+controller raises, and on shutdown. Out-of-order and future stamps are dropped; a pose pair whose
+stamp the watchdog would call stale (age by stamp, not arrival) makes no step and no non-zero command. Every rejection
 is logged with its reason, each reason at most once per ``ros.log_period``.
 """
 
@@ -146,8 +147,16 @@ class FormationControllerNode(SnpdNode):
         tol = self.settings.ros.pair_tolerance or 0.5 / self.settings.scenario.camera.rate
         if abs(lg.stamp - fg.stamp) > tol:
             return
-        j = self.followers.index(f)
         s = self.settings
+        now, r, newest = self.now_s(), s.ros, min(lg.stamp, fg.stamp)
+        # age by the stamp, not by arrival: frames a stopped source exposed long ago must not command
+        if is_stale(newest, now, r.stale_limit, 1.0 / r.watchdog_rate):
+            self.warn(f"stale:{f}", f"{f}: no control step from poses stamped {now - newest:.3f} s ago "
+                      f"(stale limit {r.stale_limit} s; a paused source, or clocks not synchronised?)")
+            if not self.stopped[f]:
+                self._zero(f, f"stale pose: {now - newest:.3f} s old (stale limit {r.stale_limit} s)")
+            return
+        j = self.followers.index(f)
         if self.leader_of[f] != self.leader:
             lv = self.last_cmd[self.leader_of[f]]  # what the follower in front executes now
         else:

@@ -2,7 +2,8 @@
 
 :class:`PoseGate` decides whether a measured pose may reach the controller (finite, stamped after
 the last accepted one, not in the future, no impossible jump); :func:`is_stale` is the watchdog's
-test; :func:`formation_message` and :func:`with_switch` check a ``/formation`` message whole before the
+test and the control step's (a pose the watchdog would call stale never commands);
+:func:`formation_message` and :func:`with_switch` check a ``/formation`` message whole before the
 node changes anything; :class:`RateLimitedLog` logs each distinct reason at most once per period,
 counting the rest.
 """
