@@ -208,3 +208,62 @@ def test_no_command_from_a_pose_older_than_the_stale_limit(node_factory):
     assert moving[-1][0] > resumed, "control did not resume on fresh poses"
     assert any("no control step from poses stamped" in m for m in log), log
     assert all(math.isfinite(x) for _, _, v, w in used for x in (v, w))
+
+
+def test_twin_paused_and_resumed_commands_nothing_from_old_frames(tmp_path, ros_env):
+    """The graph: the twin (pose source) SIGSTOPped for 2.1 s, then SIGCONTed. Every control step
+    the controller reports on its state topic used poses younger than the stale limit."""
+    rclpy = pytest.importorskip("rclpy")
+    import signal
+    import time
+
+    from rclpy.qos import QoSProfile
+
+    from ros_helpers import OFF_03, wait_first_control_step
+    from snpd.ros import conversions as cv
+    from snpd.ros.bringup import Graph, graph_nodes, node_env, write_resolved_config
+    from snpd.ros.settings import load_settings
+
+    cfg_file = tmp_path / "in.yaml"
+    cfg_file.write_text(yaml.safe_dump({"duration": 60, "follower_initial": OFF_03}))
+    settings = load_settings(cfg_file)
+    cfg = write_resolved_config(settings, tmp_path / "config.yaml")
+    graph = Graph(graph_nodes(settings, cfg, twin=True), node_env(ros_env, local_only=True), tmp_path)
+    graph.start()
+    rclpy.init()
+    node = rclpy.create_node("pause_watcher")
+    steps = []  # (t, stamp, v, w) of every control step, as the controller reports it
+    node.create_subscription(cv.Float64MultiArray, "/tb3_1/formation_state",
+                             lambda m: steps.append(cv.state_from_msg(m.data)), QoSProfile(depth=200))
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.01)
+
+    twin = graph.nodes["twin"].proc
+    try:
+        wait_first_control_step(graph, tmp_path / "formation_controller.log")
+        spin(2.0)
+        before = len(steps)
+        twin.send_signal(signal.SIGSTOP)
+        try:
+            spin(2.1)
+        finally:
+            twin.send_signal(signal.SIGCONT)
+        resumed = len(steps)
+        spin(2.0)
+        assert graph.wait(timeout=0.1) == "timeout", "a node died"
+    finally:
+        twin.send_signal(signal.SIGCONT)
+        node.destroy_node()
+        rclpy.shutdown()
+        graph.stop()
+    valid = [s for s in steps if s["valid"] == 1.0]
+    limit = settings.ros.stale_limit
+    assert before > 10 and any(s["valid"] == 1.0 for s in steps[resumed:]), "control did not run before and after"
+    assert any(s["valid"] == 0.0 for s in steps[before:resumed]), "no zero while the twin was stopped"
+    old = [round(s["t"] - s["stamp"], 3) for s in valid if s["t"] - s["stamp"] >= limit]
+    assert not old, f"control steps from poses this old (s): {old}"
+    late = [s for s in valid[-20:] if s["v"] != 0.0 or s["w"] != 0.0]
+    assert late, "the follower did not move again on fresh poses"
