@@ -156,6 +156,15 @@ def test_a_rejected_formation_message_changes_nothing(node_factory):
     assert np.all(np.isfinite([c.reference for c in node.controllers]))
 
 
+def test_a_huge_formation_message_is_logged_short(node_factory):
+    from std_msgs.msg import String
+
+    node, clock, log = node_factory(COLUMN)
+    node._on_formation(String(data="[" * 1_000_000))
+    node._on_formation(String(data=json.dumps({"shape": "wedge", "pad": "x" * 1_000_000})))
+    assert len(log) == 2 and all("rejected /formation" in m and len(m) < 1000 for m in log), [m[:300] for m in log]
+
+
 def test_formation_message_without_a_formation_says_so(node_factory):
     from std_msgs.msg import String
 

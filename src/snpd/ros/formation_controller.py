@@ -37,7 +37,7 @@ from snpd.control.shapes import ReferenceSchedule
 from snpd.errors import ParameterError
 from snpd.ros import conversions as cv
 from snpd.ros.runtime import SnpdNode, flush_wait, run_node
-from snpd.ros.safety import PoseGate, formation_message, is_stale, with_switch
+from snpd.ros.safety import PoseGate, formation_message, is_stale, shorten, with_switch
 from snpd.ros.settings import Settings
 
 __all__ = ["FormationControllerNode", "main"]
@@ -133,10 +133,10 @@ class FormationControllerNode(SnpdNode):
             formation, blend = formation_message(msg.data, len(self.followers))
             schedule = with_switch(self.schedule, self.now_s() - self.t0, formation, blend)
         except ParameterError as exc:
-            self.warn(f"formation_msg:{exc.name}", f"rejected /formation {msg.data!r}: {exc}")
+            self.warn(f"formation_msg:{exc.name}", f"rejected /formation {shorten(msg.data)!r}: {shorten(str(exc), 400)}")
             return
         self.schedule = schedule
-        self.get_logger().info(f"formation switch: {msg.data} (blend {blend:g} s)")
+        self.get_logger().info(f"formation switch: {shorten(msg.data)} (blend {blend:g} s)")
 
     # --- control ----------------------------------------------------------------------------------
 

@@ -20,7 +20,7 @@ import numpy as np
 from snpd.control.shapes import Formation, FormationSwitch, ReferenceSchedule, formation_from_spec
 from snpd.errors import ParameterError
 
-__all__ = ["RateLimitedLog", "PoseGate", "Verdict", "is_stale", "formation_message", "with_switch"]
+__all__ = ["RateLimitedLog", "PoseGate", "Verdict", "is_stale", "formation_message", "with_switch", "shorten"]
 
 TOPIC = "/formation"
 
@@ -111,6 +111,11 @@ def _no_duplicates(pairs: list[tuple[str, object]]) -> dict:
     return dict(pairs)
 
 
+def shorten(text: str, limit: int = 200) -> str:
+    """``text`` cut to ``limit`` characters for a log line (a message may be megabytes)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def formation_message(text: str, followers: int) -> tuple[Formation, float]:
     """``(formation, blend)`` of a ``/formation`` message, JSON ``{shape, spacing, chain, followers,
     blend}`` or ``{followers: [{leader, reference}, ...], blend}`` as a config's switch is written,
@@ -121,7 +126,9 @@ def formation_message(text: str, followers: int) -> tuple[Formation, float]:
     try:
         spec = json.loads(text, object_pairs_hook=_no_duplicates)
     except json.JSONDecodeError as exc:
-        raise ParameterError(TOPIC, text, f"is not JSON: {exc}") from None
+        raise ParameterError(TOPIC, shorten(text), f"is not JSON: {exc}") from None
+    except RecursionError:  # not a ValueError: it would end the node
+        raise ParameterError(TOPIC, shorten(text), "is nested too deeply") from None
     if not isinstance(spec, dict):
         raise ParameterError(TOPIC, spec, "must be a JSON object, e.g. {\"shape\": \"wedge\", \"blend\": 3}")
     if "time" in spec:  # the message switches now; a time would be silently meaningless
