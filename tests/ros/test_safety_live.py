@@ -245,15 +245,18 @@ def test_twin_paused_and_resumed_commands_nothing_from_old_frames(tmp_path, ros_
     node.create_subscription(cv.Float64MultiArray, "/tb3_1/formation_state",
                              lambda m: steps.append(cv.state_from_msg(m.data)), QoSProfile(depth=200))
 
-    def spin(seconds):
+    def spin(seconds, until=lambda: False):
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
+        while time.monotonic() < end and not until():
             rclpy.spin_once(node, timeout_sec=0.01)
+
+    def valid_since(i):
+        return lambda: sum(s["valid"] == 1.0 for s in steps[i:]) >= 10
 
     twin = graph.nodes["twin"].proc
     try:
         wait_first_control_step(graph, tmp_path / "formation_controller.log")
-        spin(2.0)
+        spin(20.0, valid_since(0))  # discovery of this subscriber may take a while on a busy machine
         before = len(steps)
         twin.send_signal(signal.SIGSTOP)
         try:
@@ -262,6 +265,7 @@ def test_twin_paused_and_resumed_commands_nothing_from_old_frames(tmp_path, ros_
             twin.send_signal(signal.SIGCONT)
         resumed = len(steps)
         spin(2.0)
+        spin(20.0, valid_since(resumed))  # fresh poses again
         assert graph.wait(timeout=0.1) == "timeout", "a node died"
     finally:
         twin.send_signal(signal.SIGCONT)
@@ -270,7 +274,8 @@ def test_twin_paused_and_resumed_commands_nothing_from_old_frames(tmp_path, ros_
         graph.stop()
     valid = [s for s in steps if s["valid"] == 1.0]
     limit = settings.ros.stale_limit
-    assert before > 10 and any(s["valid"] == 1.0 for s in steps[resumed:]), "control did not run before and after"
+    n_before = sum(s["valid"] == 1.0 for s in steps[:before])
+    assert n_before >= 10 and valid_since(resumed)(), f"control did not run before and after ({n_before}, {len(steps) - resumed} states)"
     assert any(s["valid"] == 0.0 for s in steps[before:resumed]), "no zero while the twin was stopped"
     old = [round(s["t"] - s["stamp"], 3) for s in valid if s["t"] - s["stamp"] >= limit]
     assert not old, f"control steps from poses this old (s): {old}"
