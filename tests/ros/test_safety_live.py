@@ -33,6 +33,12 @@ def test_formation_message_rejections_name_the_key(text, name):
     assert e.value.name == name, str(e.value)
 
 
+def test_formation_message_unknown_key_lists_what_a_message_takes():
+    with pytest.raises(ParameterError) as e:
+        formation_message('{"shape": "wedge", "spacin": 0.5}', 2)
+    assert "known keys: blend, shape" in e.value.reason and "time" not in e.value.reason, str(e.value)
+
+
 def test_with_switch_builds_a_new_schedule_and_leaves_the_old_one():
     start = preset("column", 2, 0.6, False)
     old = ReferenceSchedule(start, [(30.0, preset("wedge", 2, 0.5, False), 2.0)])  # a config switch, pending

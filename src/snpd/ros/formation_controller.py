@@ -18,8 +18,8 @@ before the schedule is replaced: a rejected one changes nothing.
 Safety (the TurtleBot3 keeps its last command forever): zero is published at start, when a pose is
 non-finite or jumps impossibly, when the newest pose gets older than ``ros.stale_limit``, when the
 controller raises, and on shutdown. Out-of-order and future stamps are dropped; a pose pair whose
-stamp the watchdog would call stale (age by stamp, not arrival) makes no step and no non-zero command. Every rejection
-is logged with its reason, each reason at most once per ``ros.log_period``.
+stamp the watchdog would call stale (age by stamp, not arrival) makes no step and no non-zero
+command. Every rejection is logged with its reason, each reason at most once per ``ros.log_period``.
 """
 
 from __future__ import annotations
@@ -133,7 +133,8 @@ class FormationControllerNode(SnpdNode):
             formation, blend = formation_message(msg.data, len(self.followers))
             schedule = with_switch(self.schedule, self.now_s() - self.t0, formation, blend)
         except ParameterError as exc:
-            self.warn(f"formation_msg:{exc.name}", f"rejected /formation {shorten(msg.data)!r}: {shorten(str(exc), 400)}")
+            # rate-limited per reason (a fixed set), not per key: a flood of made-up keys stays bounded
+            self.warn(f"formation_msg:{exc.reason.split(':')[0][:60]}", f"rejected /formation {shorten(msg.data)!r}: {shorten(str(exc), 400)}")
             return
         self.schedule = schedule
         self.get_logger().info(f"formation switch: {shorten(msg.data)} (blend {blend:g} s)")

@@ -134,7 +134,10 @@ def formation_message(text: str, followers: int) -> tuple[Formation, float]:
     if "time" in spec:  # the message switches now; a time would be silently meaningless
         raise ParameterError(f"{TOPIC}.time", spec["time"], "not accepted: a /formation message switches now "
                              "(times belong to formation_switches in the config)")
-    switch = load(FormationSwitch, {**spec, "time": 0.0}, TOPIC)
+    try:
+        switch = load(FormationSwitch, {**spec, "time": 0.0}, TOPIC)
+    except ParameterError as exc:  # a message has no time: do not offer it among the known keys
+        raise ParameterError(exc.name, exc.value, exc.reason.replace("known keys: time, ", "known keys: ")) from None
     count = switch.formation.followers  # before building it: a preset of 10^8 followers is no use either
     count = len(count) if isinstance(count, tuple) else count
     if count is not None and count != followers:
