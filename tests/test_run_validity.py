@@ -12,7 +12,6 @@ from snpd.experiments.batch import compiled_available, run_batch
 from snpd.experiments.build import run_scenario
 from snpd.experiments.config import scenario_from_dict
 from snpd.experiments.metrics import Metrics, failures, summarize
-from snpd.experiments.sweep import expand, load_sweep, run_sweep
 from snpd.report.tables import read_results
 
 RATE = 10.0
