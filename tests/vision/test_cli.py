@@ -168,3 +168,105 @@ def test_16bit_image(scene, capsys):
     code, out, _ = run(["locate", str(p), "--config", write(scene["dir"], "cfg.yaml", scene["cfg"])], capsys)
     assert code == 0
     check_poses(json.loads(out), scene["poses"], 2e-3)
+
+
+# --- calibrate --output never loses a file the user made (issue 11) ---
+
+def test_calibrate_output_refuses_an_existing_file(scene, capsys):
+    cfg = write(scene["dir"], "cfg_keep.yaml", scene["cfg_ref"])
+    before = open(cfg, "rb").read()
+    code, out, err = run(["calibrate", *scene["images"], "--config", cfg, "--output", cfg], capsys)
+    assert code == 2
+    assert "--output" in err and cfg in err and "--merge" in err
+    assert open(cfg, "rb").read() == before
+    assert out == ""  # refused before any work
+
+
+def test_calibrate_merge_keeps_every_other_key(scene, capsys):
+    cfg = write(scene["dir"], "cfg_merge.yaml", scene["cfg_ref"])
+    code, out, _ = run(["calibrate", *scene["images"], "--config", cfg, "--output", cfg, "--merge"], capsys)
+    assert code == 0
+    merged = yaml.safe_load(open(cfg).read())
+    expected = {**scene["cfg_ref"], "camera": {**scene["cfg_ref"]["camera"],
+                                               "world_from_camera": json.loads(out)["world_from_camera"]}}
+    assert merged == expected
+    # the merged file is a valid config that locate reads with the calibrated pose
+    code, out, _ = run(["locate", scene["images"][0], "--config", cfg], capsys)
+    assert code == 0
+    check_poses(json.loads(out), scene["poses"], 6e-3)
+
+
+def test_calibrate_merge_under_top_level_snpd(scene, capsys):
+    cfg = write(scene["dir"], "cfg_snpd.yaml", {"snpd": scene["cfg_ref"]})
+    code, out, _ = run(["calibrate", *scene["images"], "--config", cfg, "--output", cfg, "--merge"], capsys)
+    assert code == 0
+    merged = yaml.safe_load(open(cfg).read())
+    assert set(merged) == {"snpd"}
+    assert merged["snpd"]["robots"] == scene["cfg_ref"]["robots"]
+    assert merged["snpd"]["camera"]["world_from_camera"] == json.loads(out)["world_from_camera"]
+
+
+def test_calibrate_merge_into_a_file_that_is_not_a_config(scene, capsys, tmp_path):
+    cfg = write(scene["dir"], "cfg_ref2.yaml", scene["cfg_ref"])
+    bad = tmp_path / "list.yaml"
+    bad.write_text("- 1\n- 2\n")
+    code, _, err = run(["calibrate", *scene["images"], "--config", cfg, "--output", str(bad), "--merge"], capsys)
+    assert code == 2
+    assert "--output" in err and str(bad) in err
+    assert bad.read_text() == "- 1\n- 2\n"
+
+
+@pytest.mark.parametrize("where", ["dir", "no_parent", "parent_is_file", "unwritable"])
+def test_calibrate_output_unwritable_exit_2_nothing_written(scene, capsys, tmp_path, where):
+    import os
+
+    cfg = write(scene["dir"], "cfg_ref3.yaml", scene["cfg_ref"])
+    target = {"dir": tmp_path, "no_parent": tmp_path / "missing" / "wtc.yaml",
+              "parent_is_file": tmp_path / "afile" / "wtc.yaml", "unwritable": tmp_path / "ro" / "wtc.yaml"}[where]
+    (tmp_path / "afile").write_text("x")
+    if where == "unwritable":
+        target.parent.mkdir()
+        target.parent.chmod(0o500)
+        if os.access(target.parent, os.W_OK):
+            pytest.skip("running as a user who can write anywhere (root)")
+    try:
+        code, out, err = run(["calibrate", *scene["images"], "--config", cfg, "--output", str(target)], capsys)
+    finally:
+        if where == "unwritable":
+            target.parent.chmod(0o700)
+    assert code == 2
+    assert "--output" in err and str(target) in err
+    assert out == ""
+    assert not (where != "dir" and target.exists())
+
+
+def test_calibrate_write_interrupted_leaves_the_file_and_no_temporary(scene, capsys, tmp_path, monkeypatch):
+    cfg = write(scene["dir"], "cfg_ref4.yaml", scene["cfg_ref"])
+    target = tmp_path / "merge.yaml"
+    target.write_text(yaml.safe_dump(scene["cfg_ref"]))
+    before = target.read_bytes()
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(yaml, "safe_dump", boom)
+    with pytest.raises(KeyboardInterrupt):
+        run(["calibrate", *scene["images"], "--config", cfg, "--output", str(target), "--merge"], capsys)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["merge.yaml"]
+
+
+def test_calibrate_write_failure_is_exit_2(scene, capsys, tmp_path, monkeypatch):
+    import tempfile
+
+    cfg = write(scene["dir"], "cfg_ref5.yaml", scene["cfg_ref"])
+    target = tmp_path / "wtc.yaml"
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(tempfile, "mkstemp", full)
+    code, _, err = run(["calibrate", *scene["images"], "--config", cfg, "--output", str(target)], capsys)
+    assert code == 2
+    assert "--output" in err and "No space left" in err
+    assert not target.exists()

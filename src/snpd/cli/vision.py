@@ -110,6 +110,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from snpd.vision.calibrate import calibrate_world_from_camera
 
     try:
+        output = _check_output(args.output, args.merge) if args.output else None
         cfg, detector = _load(args)
         if cfg.reference_tag is None:
             raise ParameterError("reference_tag", None, "is required for calibrate")
@@ -123,11 +124,76 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
               "frames": len(args.images), "reprojection_rms_px": round(cal.reprojection_rms, 4),
               "corner_std_px": None if np.isnan(cal.corner_std) else round(cal.corner_std, 4)}
     print(json.dumps(result))
-    if args.output:
-        import yaml
-
-        Path(args.output).write_text(yaml.safe_dump({"camera": {"world_from_camera": result["world_from_camera"]}}))
+    if output is not None:
+        try:
+            _write_output(output, args.merge, result["world_from_camera"])
+        except ParameterError as exc:
+            _error(str(exc))
+            return 2
     return 0
+
+
+def _check_output(path: str, merge: bool) -> Path:
+    """Refuse, before any work, an --output that would lose what a user made or cannot be written."""
+    import os
+
+    p = Path(path)
+    if p.is_dir():
+        raise ParameterError("--output", path, "is a directory; give a YAML file name")
+    if p.exists() and not merge:
+        raise ParameterError("--output", path, "exists and calibrate does not overwrite a file; pass --merge "
+                             "to set camera.world_from_camera inside it, or name a new file")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ParameterError("--output", path, "is not writable")
+    if p.exists():
+        from snpd.experiments.config import read_config_file
+
+        try:  # the file to merge into must read as a config does (a mapping, no duplicate keys)
+            read_config_file(p)
+        except (UnicodeDecodeError, ParameterError) as exc:
+            raise ParameterError("--output", path, f"cannot be merged into: {exc}") from exc
+    parent = p.parent
+    if not parent.is_dir():
+        raise ParameterError("--output", path, f"folder {str(parent)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError("--output", path, f"folder {str(parent)!r} is not writable")
+    return p
+
+
+def _write_output(p: Path, merge: bool, wTc: list) -> None:
+    """Write (or with ``merge`` set inside an existing file) camera.world_from_camera, whole or not at all:
+    the text goes to a temporary sibling that replaces the file only once it is complete."""
+    import os
+    import tempfile
+
+    import yaml
+
+    data: dict[str, Any] = {}
+    if merge and p.exists():  # _check_output read it as a config already
+        data = yaml.safe_load(p.read_text()) or {}
+    # keys under a top-level snpd: stay there, as read_config_file reads them
+    target = data["snpd"] if set(data) == {"snpd"} and isinstance(data["snpd"], dict) else data
+    camera = target.setdefault("camera", {})
+    if not isinstance(camera, dict):
+        raise ParameterError("--output", str(p), f"its camera is {camera!r}, not a mapping; cannot merge")
+    camera["world_from_camera"] = wTc
+    tmp: Path | None = None
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+        tmp = Path(name)
+        with os.fdopen(fd, "w") as fh:
+            yaml.safe_dump(data, fh, sort_keys=False)
+        # mkstemp makes the file 0600: give it the old file's mode, or a new file's usual one
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, p.stat().st_mode & 0o7777 if p.exists() else 0o666 & ~umask)
+        os.replace(tmp, p)
+    except BaseException as exc:
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise ParameterError("--output", str(p), f"could not be written: {exc}") from exc
+        raise
 
 
 def register(subparsers: Any) -> None:
@@ -139,5 +205,9 @@ def register(subparsers: Any) -> None:
     c = subparsers.add_parser("calibrate", help="camera pose world_from_camera from a floor reference tag, averaged over images")
     c.add_argument("images", nargs="+", metavar="IMAGE")
     c.add_argument("--config", required=True, metavar="FILE")
-    c.add_argument("--output", metavar="FILE", help="also write camera.world_from_camera to this YAML file")
+    c.add_argument("--output", metavar="FILE", help="also write camera.world_from_camera to this new YAML file "
+                   "(an existing file is refused unless --merge is given)")
+    c.add_argument("--merge", action="store_true", help="with --output naming an existing YAML file (e.g. the "
+                   "config): set camera.world_from_camera inside it and keep every other key (its comments "
+                   "and formatting are not kept)")
     c.set_defaults(func=cmd_calibrate)
