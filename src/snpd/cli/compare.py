@@ -29,6 +29,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.config, overrides)
     base = Path(args.config).parent if args.config else None
     seeds = list(range(scenario.seed, scenario.seed + args.seeds))
+    from snpd.experiments.records import say_if_replacing
+
+    say_if_replacing(args.out, "snpd compare")  # before the run: exit 2 for an --out that is a file
     print(f"snpd compare: {scenario.duration:g} s, seeds {seeds[0]}..{seeds[-1]}, camera '{scenario.camera_kind}' "
           f"-> {args.out}")
     result = compare(scenario, args.out, seeds, base_dir=base, progress=lambda name: print(f"  running {name}", flush=True))

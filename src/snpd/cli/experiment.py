@@ -24,6 +24,9 @@ def cmd_disturbance(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     scenario = scenario_from_dict(merge(data, overrides))
+    from snpd.experiments.records import say_if_replacing
+
+    say_if_replacing(args.out, "snpd experiment disturbance")  # before the run: exit 2 for an --out that is a file
     print(f"snpd experiment disturbance: {scenario.duration:g} s, camera '{scenario.camera_kind}' vs wheel odometry -> {args.out}")
     top = run_disturbance(scenario, args.out, Path(args.config).parent if args.config else None)
     for label in ("camera", "odometry"):

@@ -23,6 +23,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         overrides["camera_kind"] = args.camera
     scenario = load_scenario(args.config, overrides)
     base = Path(args.config).parent if args.config else None
+    from snpd.experiments.records import say_if_replacing
+
+    say_if_replacing(args.out, "snpd reproduce")  # before the run: exit 2 for an --out that is a file
     print(f"snpd reproduce: {scenario.duration:g} s, seed {scenario.seed}, camera '{scenario.camera_kind}', "
           f"lambda {scenario.controller.neuron_x.lam:g} vs 0 -> {args.out}")
     summary = reproduce(scenario, args.out, base)

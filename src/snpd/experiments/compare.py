@@ -38,6 +38,7 @@ from snpd.control.baselines import SNPID, FixedPD, GradientNeuronPD
 from snpd.experiments.config import dump_yaml
 from snpd.errors import ParameterError
 from snpd.experiments.build import build_run
+from snpd.experiments.records import folder_written_whole
 from snpd.experiments.metrics import failure_counts, follower_metrics, summarize
 from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
@@ -258,23 +259,22 @@ def compare(s: Scenario, out_dir: str | Path | None, seeds: Sequence[int] = tupl
     }
     runs = {n: summaries[n] for n in agg}
     if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
-        (out / "table.md").write_text(markdown_table(agg) + "\n")
-        _write_csv(out / "table.csv", agg)
-        with (out / "runs.csv").open("w", newline="") as fh:
-            wr = csv.writer(fh)
-            wr.writerow(["controller", "seed"] + keys + ["failure_reason", "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y"])
-            for n in agg:
-                for b, r in zip(seeds, per_run[n]):
-                    fw = r["final_weights"]
-                    wr.writerow([n, b] + ["" if r[k] is None else f"{r[k]:.6g}" for k in keys]
-                                + [r["failure_reason"] or ""] + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
-        (out / "runs.json").write_text(json.dumps({"seeds": result["seeds"], "runs": runs}, indent=1) + "\n")
-        (out / "config.yaml").write_text(dump_yaml(s))
-        figs = {LABELS[n] if n not in ("regularized", "unregularized") else n: first[n] for n in CONTROLLERS if n in first}
-        write_figures(figs, out, (s.controller.limits.v_max, s.controller.limits.w_max), s.metrics)
+        with folder_written_whole(out_dir) as out:  # whole or not at all: no new table beside old figures
+            (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+            (out / "table.md").write_text(markdown_table(agg) + "\n")
+            _write_csv(out / "table.csv", agg)
+            with (out / "runs.csv").open("w", newline="") as fh:
+                wr = csv.writer(fh)
+                wr.writerow(["controller", "seed"] + keys + ["failure_reason", "final_w1_x", "final_w2_x", "final_w1_y", "final_w2_y"])
+                for n in agg:
+                    for b, r in zip(seeds, per_run[n]):
+                        fw = r["final_weights"]
+                        wr.writerow([n, b] + ["" if r[k] is None else f"{r[k]:.6g}" for k in keys]
+                                    + [r["failure_reason"] or ""] + [f"{v:.6g}" for v in (*fw["x"], *fw["y"])])
+            (out / "runs.json").write_text(json.dumps({"seeds": result["seeds"], "runs": runs}, indent=1) + "\n")
+            (out / "config.yaml").write_text(dump_yaml(s))
+            figs = {LABELS[n] if n not in ("regularized", "unregularized") else n: first[n] for n in CONTROLLERS if n in first}
+            write_figures(figs, out, (s.controller.limits.v_max, s.controller.limits.w_max), s.metrics)
     return {**result, "runs": runs}
 
 

@@ -20,7 +20,7 @@ from snpd.errors import ParameterError
 from snpd.experiments.build import run_scenario
 from snpd.experiments.config import dump_yaml, to_plain
 from snpd.experiments.metrics import summarize
-from snpd.experiments.records import write_run
+from snpd.experiments.records import folder_written_whole, write_run
 from snpd.experiments.scenario import Scenario
 from snpd.report.figures import plot_disturbance
 
@@ -71,14 +71,12 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
     if end >= scenario.duration:  # else the errors after the slip are taken over nothing
         raise ParameterError("disturbances[0]", dist, f"the slip must end at least {SETTLE:g} s (the settling the metrics "
                              f"skip) before the run does ({scenario.duration:g} s); it would need {end:g} s")
-    out = Path(out_dir)
     variants = {"camera": scenario, "odometry": replace(scenario, camera_kind="odometry")}
     runs, top = {}, {}
     for label, s in variants.items():
         series = run_scenario(s, base_dir)
         summary = summarize(series, s)
         summary["disturbance"] = disturbance_metrics(series, dist)
-        write_run(out / label, series, summary, dump_yaml(s))
         runs[label] = series
         top[label] = summary
     cam, odo = top["camera"]["disturbance"], top["odometry"]["disturbance"]
@@ -86,7 +84,10 @@ def run_disturbance(scenario: Scenario, out_dir: str | Path, base_dir: str | Pat
     top["odometry_over_camera_true_rms_after"] = ratio
     top["disturbances"] = to_plain(scenario.disturbances)
     t0, t1 = float(dist["start"]), float(dist["start"]) + float(dist["duration"])
-    plot_disturbance(runs, int(dist.get("robot", 1)) - 1, dist.get("wheel", "right"), float(dist.get("slip", 1.0)),
-                     (t0, t1), out / "disturbance.png", ratio)
-    (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
+    with folder_written_whole(out_dir) as out:  # whole or not at all: no new run beside an old one
+        for label, s in variants.items():
+            write_run(out / label, runs[label], top[label], dump_yaml(s))
+        plot_disturbance(runs, int(dist.get("robot", 1)) - 1, dist.get("wheel", "right"), float(dist.get("slip", 1.0)),
+                         (t0, t1), out / "disturbance.png", ratio)
+        (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
     return top

@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import shutil
+import sys
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["timeseries_columns", "write_timeseries", "read_timeseries", "write_run"]
+from snpd.errors import ParameterError
+
+__all__ = ["timeseries_columns", "write_timeseries", "read_timeseries", "write_run", "check_out_folder", "say_if_replacing",
+           "folder_written_whole"]
 
 
 def timeseries_columns(series: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
@@ -74,3 +82,73 @@ def write_run(out_dir: str | Path, series: dict[str, np.ndarray], summary: dict[
     write_timeseries(out / "timeseries.csv", series)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return out
+
+
+def check_out_folder(out_dir: str | Path, name: str = "--out") -> bool:
+    """Check that a run folder can be written at ``out_dir``; True when it holds a previous run, which
+    :func:`folder_written_whole` will replace. ``ParameterError`` (naming ``name``) for a file, a folder
+    that is not a previous run (replacing it would delete what a user put there) or an unwritable place."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(name, str(out), "is a file, not a folder; give a folder for the run")
+    previous = out.is_dir() and any(out.iterdir())
+    if previous and not (out / "summary.json").is_file():
+        raise ParameterError(name, str(out), "is a folder that does not hold a previous run (no summary.json): "
+                             "a run replaces its whole folder, so give a new or empty one")
+    parent = out.absolute().parent
+    existing = next(p for p in (parent, *parent.parents) if p.exists())  # the folder where mkdir starts
+    if not existing.is_dir():
+        raise ParameterError(name, str(out), f"{str(existing)!r} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ParameterError(name, str(out), f"folder {str(existing)!r} is not writable")
+    return previous
+
+
+def say_if_replacing(out_dir: str | Path, command: str) -> None:
+    """:func:`check_out_folder`, and one line on stderr when ``out_dir`` holds a previous run that the
+    coming run will replace."""
+    if check_out_folder(out_dir):
+        print(f"{command}: {out_dir} holds a previous run; it is replaced once this run is complete", file=sys.stderr)
+
+
+@contextmanager
+def folder_written_whole(out_dir: str | Path, name: str = "--out") -> Iterator[Path]:
+    """Yield a temporary sibling folder to write a run into; when the block completes it replaces
+    ``out_dir`` (a previous run there is removed), and when the block raises it is deleted and
+    ``out_dir`` stays as it was. So a run folder is never half old, half new."""
+    check_out_folder(out_dir, name)
+    out = Path(os.path.abspath(out_dir))  # '.' or 'a/..' name a folder, not a file name to rename
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    except OSError as exc:
+        raise ParameterError(name, str(out_dir), f"could not be created: {exc}") from exc
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run folder is as mkdir makes it
+        _swap_in(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _swap_in(new: Path, out: Path) -> None:
+    """Put folder ``new`` at ``out``; a folder there is moved aside first and deleted only after."""
+    if not out.exists():
+        os.replace(new, out)
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+    os.replace(out, aside / out.name)
+    try:
+        os.replace(new, out)
+    except BaseException:
+        os.replace(aside / out.name, out)  # the previous run back where it was
+        aside.rmdir()
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -9,7 +9,7 @@ from typing import Any
 from snpd.experiments.config import dump_yaml
 from snpd.experiments.build import run_scenario
 from snpd.experiments.metrics import summarize
-from snpd.experiments.records import write_run
+from snpd.experiments.records import folder_written_whole, write_run
 from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
 from snpd.report.tables import comparison_table
@@ -21,17 +21,17 @@ def reproduce(scenario: Scenario, out_dir: str | Path, base_dir: str | Path | No
     """Run the scenario with its configured lambda ("regularized") and with lambda = 0
     ("unregularized"); write both run folders, the three figures and a top-level ``summary.json``.
     Returns the top-level summary."""
-    out = Path(out_dir)
     variants = {"regularized": scenario, "unregularized": with_lambda(scenario, 0.0)}
     runs = {}
     for label, s in variants.items():
         series = run_scenario(s, base_dir)
-        summary = summarize(series, s)
-        write_run(out / label, series, summary, dump_yaml(s))
-        runs[label] = (series, summary)
+        runs[label] = (series, summarize(series, s))
     limits = (scenario.controller.limits.v_max, scenario.controller.limits.w_max)
-    write_figures(runs, out, limits, scenario.metrics)
     top = {label: summary for label, (_, summary) in runs.items()}
-    (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
-    (out / "comparison.txt").write_text(comparison_table(top) + "\n")
+    with folder_written_whole(out_dir) as out:  # whole or not at all: no new run beside an old one
+        for label, s in variants.items():
+            write_run(out / label, *runs[label], dump_yaml(s))
+        write_figures(runs, out, limits, scenario.metrics)
+        (out / "summary.json").write_text(json.dumps(top, indent=2) + "\n")
+        (out / "comparison.txt").write_text(comparison_table(top) + "\n")
     return top
