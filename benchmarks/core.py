@@ -41,7 +41,7 @@ from snpd.sim import compiled  # noqa: E402
 from snpd.experiments.sweep import load_sweep, run_sweep  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from machine import basic_info  # noqa: E402
+from machine import basic_info, write_page  # noqa: E402
 
 
 def timed(fn, repeats: int) -> tuple[float, float]:
@@ -161,6 +161,7 @@ def profile_compiled(B: int, duration: float, top: int = 10) -> list[tuple[str, 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_core.md"))
     args = ap.parse_args()
     q = args.quick
     info = basic_info()
@@ -253,9 +254,8 @@ def main() -> None:
         "| function | own s |",
         "|---|---|",
     ] + [f"| `{name}` | {tt:.2f} |" for name, tt in prof] + [""]
-    out = ROOT / "docs" / "benchmarks_core.md"
-    out.write_text("\n".join(lines))
-    print(f"wrote {out}")
+    write_page(args.out, "\n".join(lines))  # only now that everything was measured
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from machine import basic_info  # noqa: E402
+from machine import basic_info, write_page  # noqa: E402
 
 
 def machine_info() -> dict[str, str]:
@@ -226,8 +226,7 @@ def main() -> None:
                   f"{r['acc_full']['found']}/{r['acc_track']['found']} of {r['acc_full']['total']}", flush=True)
     info["load average (1 min) at end"] = f"{os.getloadavg()[0]:.2f}"
     text = markdown(results, info, args)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    write_page(args.out, text)  # only now that everything was measured
     print(f"wrote {args.out}")
 
 

@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT / "src"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT / "tests" / "vision"))  # the whole-frame renderer lives with its tests
 
+from machine import write_page  # noqa: E402
 from perception import machine_info, machine_table  # noqa: E402
 
 
@@ -230,8 +231,7 @@ def main() -> None:
     print("profile (ms/frame):", {k: round(v, 3) for k, v in prof["stages"].items()})
     info["load average (1 min) at end"] = f"{os.getloadavg()[0]:.2f}"
     text = markdown(results, prof, info, args)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text)
+    write_page(args.out, text)  # only now that everything was measured
     print(f"wrote {args.out}")
 
 
