@@ -1,9 +1,14 @@
 """Helpers shared by the ROS tests (a module with its own name: several test folders have a
 conftest.py, and ``from conftest import`` would find whichever was loaded last)."""
 
+import contextlib
+import errno
+import fcntl
 import itertools
 import os
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 _counter = itertools.count()
@@ -14,9 +19,52 @@ SRC = HERE.parent.parent / "src"
 OFF_03 = [-0.7, 0.3, 0.0]
 
 
-def domain_id() -> int:
-    # 0..101 are safe FastDDS domains; spread by pid so parallel runs do not collide
-    return 10 + (os.getpid() * 13 + next(_counter) * 7) % 90
+# 10..99: FastDDS's safe domains (0..101) less the ones a user's own graph most likely uses
+DOMAINS = range(10, 100)
+LOCK_DIR = Path(tempfile.gettempdir()) / "snpd_ros_domains"
+
+
+@contextlib.contextmanager
+def claimed_domain(timeout: float = 120.0, domains: range = DOMAINS, lock_dir: Path = LOCK_DIR):
+    """A ROS_DOMAIN_ID no other test graph on this machine uses while the block runs: an exclusive
+    flock on ``lock_dir/<id>.lock``, held until the block ends (the kernel drops it if this process
+    dies, so a crashed run leaves no stale claim). Scans from a pid-dependent start; waits up to
+    ``timeout`` s when every id is taken."""
+    lock_dir.mkdir(exist_ok=True)
+    with contextlib.suppress(PermissionError):  # shared by every user of the machine, as /tmp is
+        lock_dir.chmod(0o1777)
+    start = os.getpid() * 13 + next(_counter) * 7
+    deadline = time.monotonic() + timeout
+    while True:
+        for k in range(len(domains)):
+            domain = domains[(start + k) % len(domains)]
+            fd = _try_lock(lock_dir / f"{domain}.lock")
+            if fd is not None:
+                try:
+                    yield domain
+                finally:
+                    os.close(fd)  # releases the lock
+                return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"every ROS domain id in {domains.start}..{domains.stop - 1} is held by another "
+                               f"test graph (locks in {lock_dir}) for more than {timeout:g} s")
+        time.sleep(0.2)
+
+
+def _try_lock(path: Path) -> int | None:
+    """An open descriptor holding an exclusive lock on ``path``, or None if another holds it."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except PermissionError:  # another user's lock file: a read-only descriptor locks as well
+        fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            return None
+        raise
+    return fd
 
 
 def node_cmd(name: str, **params) -> list[str]:
