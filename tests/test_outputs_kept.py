@@ -156,3 +156,13 @@ def test_folder_written_whole_error_names_the_key(tmp_path):
     with pytest.raises(ParameterError, match=r"^out_dir="):
         with folder_written_whole(f, name="out_dir"):
             pass
+
+
+def test_out_holding_the_working_folder_exit_2(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "paper"
+    reproduce_mod.reproduce(SHORT, out)
+    before = snapshot(out)
+    monkeypatch.chdir(out / "regularized")
+    assert main([*COMMANDS["reproduce"], "--out", ".."]) == 2
+    assert "working folder" in capsys.readouterr().err
+    assert snapshot(out) == before

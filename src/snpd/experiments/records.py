@@ -91,7 +91,14 @@ def check_out_folder(out_dir: str | Path, name: str = "--out") -> bool:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ParameterError(name, str(out), "is a file, not a folder; give a folder for the run")
-    previous = out.is_dir() and any(out.iterdir())
+    try:
+        previous = out.is_dir() and any(out.iterdir())
+    except OSError as exc:
+        raise ParameterError(name, str(out), f"cannot be read: {exc}") from exc
+    here = Path.cwd()
+    if previous and (here == out.resolve() or out.resolve() in here.parents):
+        raise ParameterError(name, str(out), "holds the working folder, which replacing the run would remove; "
+                             "give another folder")
     if previous and not (out / "summary.json").is_file():
         raise ParameterError(name, str(out), "is a folder that does not hold a previous run (no summary.json): "
                              "a run replaces its whole folder, so give a new or empty one")
