@@ -70,10 +70,7 @@ def record(n: int, case: str, frames: int, seed: int):
     from snpd.sim.render import OverheadRenderer, RenderOptions
 
     ropts, _, _ = CASES[case]
-    opts = RenderOptions(**ropts)
-    if "center" in ropts and opts.reference_tag is not None:
-        rid, rsize, rp = opts.reference_tag
-        opts = RenderOptions(**ropts, reference_tag=(rid, rsize, (rp[0] + ropts["center"][0], rp[1] + ropts["center"][1], 0.0)))
+    opts = RenderOptions(**{k: v for k, v in ropts.items() if k != "center"}).over(ropts.get("center"))
     rng = np.random.default_rng(seed)
     r = OverheadRenderer(n, opts, rng)
     cx, cy = opts.center

@@ -34,7 +34,6 @@ the default; ``true`` or a 4x4 matrix as there), detector and checks from ``rend
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -68,12 +67,7 @@ def render_options(scenario: Any) -> RenderOptions:
     render`` places it (:func:`snpd.sim.render.make_rendered_camera`): camera over ``center`` at
     ``camera_height``, the floor reference tag moved with the centre; robot i carries tag i."""
     r = scenario.render
-    opts = RenderOptions()
-    c = r.center
-    ref = opts.reference_tag
-    if ref is not None:
-        ref = (ref[0], ref[1], (ref[2][0] + c[0], ref[2][1] + c[1], ref[2][2]))
-    return dataclasses.replace(opts, center=c, reference_tag=ref, camera_height=r.camera_height)
+    return RenderOptions().over(r.center, r.camera_height)
 
 
 def _intrinsics(camera: PinholeCamera) -> Intrinsics:
