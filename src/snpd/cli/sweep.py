@@ -49,7 +49,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     agg = aggregate(params, rows)
     write_aggregate(agg, out / "summary.csv")
     figs = plot_sweep(agg, params, out, scenarios[0].duration)
-    last = sweep_last_key(k[:-len("_mean")] for k in agg[0] if k.endswith("_mean"))
+    last = sweep_last_key(agg[0])
     cols = params + ["n", "failure_fraction", "failure_time_median_s", "final_w1_x_mean", f"saturation_{last}_mean"]
     heads = [c.rsplit(".", 1)[-1] for c in params] + ["runs", "failed", "t_fail (med)", "w1_x (mean)",
                                                       f"sat. {last.replace('_', ' ')[:-1]} s"]

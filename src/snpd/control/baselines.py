@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from snpd.checks import number_array
-from snpd.control.neuron import Neuron, check_psd, ekf_update, input_components, neuron_inputs, neuron_output, param_repr
+from snpd.checks import boolean, number_array
+from snpd.control.neuron import Neuron, check_psd, ekf_update, leak, input_components, neuron_inputs, neuron_output, param_repr
 from snpd.errors import ParameterError
 
 __all__ = ["FixedPD", "GradientNeuronPD", "SNPID"]
@@ -112,12 +112,8 @@ class GradientNeuronPD(_Baseline):
     def __init__(self, eta: Any = 1.0, w0: Any = (0.0, 0.0), lam: Any = 0.0, normalized: bool = False,
                  eps: float = 1e-4) -> None:
         self.eta = number_array("eta", eta, positive=True)
-        self.lam = number_array("lam", lam, nonneg=True)
-        if np.any(self.lam >= 1):
-            raise ParameterError("lam", lam, "must satisfy 0 <= lam < 1")
-        if not isinstance(normalized, (bool, np.bool_)):
-            raise ParameterError("normalized", normalized, "must be True or False")
-        self.normalized = bool(normalized)
+        self.lam = leak("lam", lam)
+        self.normalized = boolean("normalized", normalized)
         self.eps = float(number_array("eps", eps, positive=True))
         w0a = number_array("w0", w0, nonneg=True)
         if w0a.shape[-1:] != (2,):
@@ -174,9 +170,7 @@ class SNPID(_Baseline):
                  w0: Any = (0.0, 0.0, 0.0), i_max: Any = 0.003) -> None:
         self.R = number_array("R", R, positive=True)
         self.eta = number_array("eta", eta, positive=True)
-        self.lam = number_array("lam", lam, nonneg=True)
-        if np.any(self.lam >= 1):
-            raise ParameterError("lam", lam, "must satisfy 0 <= lam < 1 (regularization gain)")
+        self.lam = leak("lam", lam)
         P0a = number_array("P0", np.eye(3) if P0 is None else P0)
         Qa = number_array("Q", 0.01 * np.eye(3) if Q is None else Q)
         check_psd("P0", P0a, definite=True, n=3)

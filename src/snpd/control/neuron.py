@@ -135,6 +135,15 @@ def check_psd(name: str, M: np.ndarray, definite: bool, n: int = 2) -> None:
         raise ParameterError(name, M.tolist(), f"must be positive semi-definite (eigenvalues {eig.tolist()})")
 
 
+def leak(name: str, value: Any) -> np.ndarray:
+    """The regularization gain (eq 10's lambda; the baselines' leak): finite, ``0 <= lam < 1``."""
+    why = "must satisfy 0 <= lam < 1 (regularization gain)"
+    arr = number_array(name, value, nonneg=True, reason=why)
+    if np.any(arr >= 1):
+        raise ParameterError(name, value, why)
+    return arr
+
+
 def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any) -> dict[str, np.ndarray]:
     """Validate SNPD parameters; return them as float arrays. Raises :class:`ParameterError`.
 
@@ -144,10 +153,8 @@ def validate_neuron_params(R: Any, eta: Any, lam: Any, P0: Any, Q: Any, w0: Any)
     out = {
         "R": number_array("R", R, positive=True, reason="must be finite and > 0 (variance of the error noise)"),
         "eta": number_array("eta", eta, positive=True, reason="must be finite and > 0 (learning rate)"),
-        "lam": number_array("lam", lam, nonneg=True, reason="must be finite with 0 <= lam < 1 (regularization gain)"),
+        "lam": leak("lam", lam),
     }
-    if np.any(out["lam"] >= 1):
-        raise ParameterError("lam", lam, "must be finite with 0 <= lam < 1 (regularization gain)")
     P0a = number_array("P0", P0)
     Qa = number_array("Q", Q)
     check_psd("P0", P0a, definite=True)

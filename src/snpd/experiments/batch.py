@@ -27,7 +27,7 @@ import numpy as np
 
 from snpd.errors import ParameterError
 from snpd.experiments.build import build_run, formation_of, run_scenario
-from snpd.experiments.metrics import follower_metrics_many, run_summary, string_stability, summarize
+from snpd.experiments.metrics import follower_metrics_many, run_summary, summarize
 from snpd.experiments.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -160,11 +160,8 @@ def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario]) -> 
     parents = formation_of(s0).parents
     out = []
     for b, s in enumerate(scenarios):
-        summary = run_summary([f[b] for f in per_follower], s, t, series["valid"][:, b], truth=True,
-                              min_distance=series["min_distance"][:, b])
-        if any(p != 0 for p in parents):
-            summary["string_stability"] = string_stability(parents, t, err[:, b])
-        out.append(summary)
+        out.append(run_summary([f[b] for f in per_follower], s, t, series["valid"][:, b], truth=True,
+                               min_distance=series["min_distance"][:, b], parents=parents, error_norms=err[:, b]))
     return out
 
 

@@ -44,6 +44,7 @@ from snpd.experiments.scenario import Scenario, with_lambda
 from snpd.report.figures import write_figures
 from snpd.report.keys import last_key, window_key
 from snpd.report.statistics import mean_ci
+from snpd.sim.loop import run_series
 
 __all__ = [
     "CONTROLLERS", "LABELS", "HAND_TUNED", "GRADIENT_ETA", "METRICS", "simulate_seeds", "run_metrics",
@@ -51,7 +52,7 @@ __all__ = [
 ]
 
 CONTROLLERS = ("regularized", "pd_hand", "pd_converged", "unregularized", "gradient_pd", "snpid")
-# figure order: report.py colours "regularized" blue and "unregularized" red; the others take the
+# figure order: snpd.report.figures colours "regularized" blue and "unregularized" red; the others take the
 # default cycle by position (C1 orange, C2 green, C4 purple, C5 brown), so no two share a colour
 LABELS = {
     "regularized": "SNPD, lambda = 0.001",
@@ -120,7 +121,7 @@ def simulate_seeds(s: Scenario, seeds: Sequence[int], neurons: Callable[[], tupl
     if s.camera_kind != "model":
         return [build_run(r, base_dir, neurons).simulate() for r in runs]
     series = build_run(runs, base_dir, neurons).simulate()
-    return [{k: (v if k in ("t", "leader_cmd") else v[:, i]) for k, v in series.items()} for i in range(len(seeds))]
+    return [run_series(series, i) for i in range(len(seeds))]
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:

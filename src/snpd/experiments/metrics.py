@@ -179,9 +179,11 @@ def failure_counts(reasons: Iterable[str | None]) -> dict[str, int]:
 
 
 def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, valid: np.ndarray, truth: bool,
-                min_distance: np.ndarray | None = None) -> dict[str, Any]:
+                min_distance: np.ndarray | None = None, parents: tuple[int, ...] = (),
+                error_norms: np.ndarray | None = None) -> dict[str, Any]:
     """The summary of a run: the first follower's metrics at top level, all of them in ``followers``;
-    ``min_distance_m`` is the smallest distance between any two robots's centres over the run."""
+    ``min_distance_m`` is the smallest distance between any two robots's centres over the run; with
+    followers of followers (``parents``), the ``string_stability`` of the error norms (time, follower)."""
     out: dict[str, Any] = dict(followers[0])
     if min_distance is not None and np.any(np.isfinite(min_distance)):
         out["min_distance_m"] = float(np.nanmin(min_distance))
@@ -193,6 +195,8 @@ def run_summary(followers: list[dict[str, Any]], s: Scenario, t: np.ndarray, val
         lam={"x": s.controller.neuron_x.lam, "y": s.controller.neuron_y.lam},
         followers=followers,
     )
+    if any(p != 0 for p in parents):
+        out["string_stability"] = string_stability(parents, t, error_norms)
     return out
 
 
@@ -212,11 +216,8 @@ def summarize(series: dict[str, np.ndarray], s: Scenario) -> dict[str, Any]:
         followers.append(follower_metrics(
             t, np.hypot(ex[:, j], ey[:, j]), series["saturated"][:, j], w[-1], w.max(axis=0), s.metrics, s.camera.rate,
             valid=series["valid"]))
-    out = run_summary(followers, s, t, series["valid"], truth, series.get("min_distance"))
-    form = formation_of(s)
-    if any(p != 0 for p in form.parents):
-        out["string_stability"] = string_stability(form.parents, t, np.hypot(ex, ey))
-    return out
+    return run_summary(followers, s, t, series["valid"], truth, series.get("min_distance"),
+                       formation_of(s).parents, np.hypot(ex, ey))
 
 
 def string_stability(parents: tuple[int, ...], t: np.ndarray, err: np.ndarray) -> dict[str, Any]:

@@ -35,7 +35,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 import yaml
@@ -326,7 +326,6 @@ def run_sweep(
     resume: bool = False,
     chunk_size: int | None = None,
     progress: bool = True,
-    submit: Callable[..., Any] | None = None,
     engine: str = "auto",
     expanded: tuple[list[Run], list[Scenario]] | None = None,
 ) -> Path:

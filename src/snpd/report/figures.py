@@ -1,4 +1,4 @@
-"""Figures laid out like the paper's Figs 5-7, and the console comparison table.
+"""Figures laid out like the paper's Figs 5-7, the paths on the floor and the disturbance experiment.
 
 Every function takes ``runs``: an ordered mapping ``label -> (series, summary)`` where ``series``
 is the time series of a run and ``summary`` its metrics; all variants go on every figure.

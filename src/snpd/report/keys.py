@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 __all__ = ["window_key", "last_key", "sweep_last_key", "DEFAULT_WINDOW"]
 
 DEFAULT_WINDOW = 10.0
-_SWEEP_COLUMN = re.compile(r"^saturation_(last_[0-9.e+-]+s)$")
+_SWEEP_COLUMN = re.compile(r"^saturation_(last_[0-9.e+-]+s)(?:_mean)?$")  # results.csv or summary.csv
 
 
 def window_key(window: float) -> str:
@@ -28,7 +28,8 @@ def last_key(summary: Mapping[str, Any]) -> str:
 
 
 def sweep_last_key(columns: Iterable[str]) -> str:
-    """The windowed key of a sweep's results.csv, from its column names (``saturation_last_10s``)."""
+    """The windowed key of a sweep's results.csv or summary.csv, from its column names
+    (``saturation_last_10s``, ``saturation_last_10s_mean``)."""
     for c in columns:
         m = _SWEEP_COLUMN.match(c)
         if m:

@@ -19,7 +19,7 @@ def _t_central(t: float, dof: int) -> float:
     theta = math.atan(t / math.sqrt(dof))
     c2, s = math.cos(theta) ** 2, math.sin(theta)
     if dof % 2 == 1:
-        term, total = math.cos(theta), 0.0
+        term = math.cos(theta)
         total = term if dof > 1 else 0.0
         for k in range(3, dof - 1, 2):
             term *= c2 * (k - 1) / k
@@ -34,7 +34,7 @@ def _t_central(t: float, dof: int) -> float:
 
 def t_quantile(p: float, dof: int) -> float:
     """Student t quantile for an integer number of degrees of freedom, by bisection on the exact
-    distribution function (the normal quantile above 1000 degrees of freedom)."""
+    distribution function (above 1000 degrees of freedom, the quantile at 1000)."""
     if not 0.5 <= p < 1:
         raise ValueError(f"p={p!r}: must be in [0.5, 1)")
     target = 2 * p - 1

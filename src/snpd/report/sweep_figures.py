@@ -76,7 +76,7 @@ def plot_sweep(agg: Sequence[dict[str, Any]], params: Sequence[str], out_dir: st
     fig.suptitle("Where the SNPD fails")
     paths.append(_save(fig, out_dir / f"failure_vs_{_slug(x)}.png"))
 
-    last = sweep_last_key(k[:-len("_mean")] for k in agg[0] if k.endswith("_mean"))
+    last = sweep_last_key(agg[0])
     span = last[len("last_"):-1]
     for metric, ylabel, log in (("final_w1_x", "final $w_1$ of the $u_x$ neuron", True),
                                 (f"saturation_{last}", f"saturated share of the last {span} s", False),

@@ -29,7 +29,7 @@ from snpd.sim.measurement import NoisyPoses
 from snpd.sim.paths import LeaderPath
 from snpd.sim.turtlebot3 import TurtleBot3, TurtleBot3Params
 
-__all__ = ["PoseSource", "BatchPoseSource", "measured_poses", "MEASURES", "ControlInputs", "control_inputs", "simulate", "run_formation", "METRIC_FIELDS"]
+__all__ = ["PoseSource", "BatchPoseSource", "run_series", "measured_poses", "MEASURES", "ControlInputs", "control_inputs", "simulate", "run_formation", "METRIC_FIELDS"]
 
 
 class PoseSource(Protocol):
@@ -63,9 +63,10 @@ MEASURES = ("truth", "odometry")
 class _OneRunAsBatch:
     """Lets a single-run camera (e.g. the rendered one) serve a batch of one."""
 
+    measures = "truth"  # run_formation hands odometry sources over as they are
+
     def __init__(self, camera: PoseSource) -> None:
         self.camera = camera
-        self.measures = measured_poses(camera)
 
     def frame(self, true_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         meas, valid = self.camera.frame(true_poses[0])
@@ -225,9 +226,9 @@ def simulate(
             followers.command(v_hold, w_hold)
         out["valid"][k] = valid
         out["saturated"][k] = sat_hold
-        all_true = np.concatenate([leader.state.pose[:, None, :], followers.state.pose], axis=1)
-        xh_t, yh_t = offset_point(relative_pose(all_true[:, par], followers.state.pose), d)
-        gaps = all_true[:, pairs[0], :2] - all_true[:, pairs[1], :2]
+        # metrics of the true poses exposed this step (the robots move below)
+        xh_t, yh_t = offset_point(relative_pose(true[:, par], followers.state.pose), d)
+        gaps = true[:, pairs[0], :2] - true[:, pairs[1], :2]
         out["min_distance"][k] = np.min(np.hypot(gaps[..., 0], gaps[..., 1]), axis=1)
         if full:
             out["leader_pose"][k] = leader.state.pose
@@ -292,4 +293,9 @@ def run_formation(
         batch_camera = _OneRunAsBatch(camera)
     out = simulate(path, fol0, controller, batch_camera, duration, rate, robot, leader_initial=leader_initial,
                    parents=parents, references=references, slip=slip)
-    return {name: (arr if name in ("t", "leader_cmd") else arr[:, 0]) for name, arr in out.items()}
+    return run_series(out, 0)
+
+
+def run_series(series: dict[str, np.ndarray], i: int) -> dict[str, np.ndarray]:
+    """Run ``i`` of :func:`simulate`'s lockstep series (time and the leader's command are shared)."""
+    return {name: (arr if name in ("t", "leader_cmd") else arr[:, i]) for name, arr in series.items()}

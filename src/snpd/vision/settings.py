@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from snpd.checks import choice, integer, nonnegative, number, pose, positive
+from snpd.checks import boolean, choice, integer, nonnegative, number, pose, positive
 from snpd.errors import ParameterError
 from snpd.vision.camera import PinholeCamera, check_transform
 from snpd.vision.detect import BACKENDS
@@ -54,11 +54,8 @@ class DetectorSettings:
             raise ParameterError("detector.quad_decimate", self.quad_decimate, "must be a finite number >= 1")
         for key in ("quad_sigma", "decode_sharpening"):
             object.__setattr__(self, key, nonnegative(f"detector.{key}", getattr(self, key)))
-        if not isinstance(self.refine_edges, (bool, np.bool_)):
-            raise ParameterError("detector.refine_edges", self.refine_edges, "must be true or false")
-        max_hamming = integer("detector.max_hamming", self.max_hamming, 0, "must be an integer in [0, 3]")
-        if max_hamming > 3:
-            raise ParameterError("detector.max_hamming", self.max_hamming, "must be an integer in [0, 3]")
+        boolean("detector.refine_edges", self.refine_edges)
+        integer("detector.max_hamming", self.max_hamming, 0, "must be an integer in [0, 3]", maximum=3)
         integer("detector.threads", self.threads, 1)
 
     def kwargs(self) -> dict[str, Any]:
@@ -91,11 +88,6 @@ class CameraSection:
             object.__setattr__(self, "world_from_camera", tuple(tuple(float(v) for v in row) for row in T))
         if self.camera_info is None:
             self.model()  # validates the intrinsics; a camera_info file is read when the config is used
-
-    @property
-    def has_intrinsics(self) -> bool:
-        """Whether the section gives intrinsics (else they come from elsewhere, e.g. a camera_info topic)."""
-        return self.camera_info is not None or any(getattr(self, k) is not None for k in _INTRINSICS)
 
     def model(self, base_dir: str | Path | None = None) -> PinholeCamera:
         given: dict[str, Any] = {k: getattr(self, k) for k in _INTRINSICS if getattr(self, k) is not None}
