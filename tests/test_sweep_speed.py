@@ -308,3 +308,53 @@ def test_a_signal_ends_the_pipelined_sweep_with_whole_chunks(tmp_path, sig, code
     assert (len(rows) - 1) % 64 == 0 and 64 <= len(rows) - 1 < 2560  # whole chunks, not all of them
     assert {len(r) for r in rows} == {len(rows[0])}
     assert sorted(q.name for q in out.iterdir()) == ["results.csv", "sweep.yaml"]
+
+
+def test_a_seeds_key_is_its_fresh_generators_first_key():
+    from snpd.sim.measurement import BatchNoisyPoses, MeasurementParams
+    from snpd.sim.noise import key_from, seed_key
+
+    seeds = [0, 1, 7, 2**40 + 3, 123456789]
+    for seed in seeds:
+        assert seed_key(seed) == key_from(np.random.default_rng(seed))
+        assert seed_key(seed) == seed_key(seed)  # remembered, the same number again
+    assert len({int(seed_key(s)) for s in seeds}) == len(seeds)
+    params = [MeasurementParams()] * len(seeds)
+    by_seed = BatchNoisyPoses(params, seeds)
+    by_rng = BatchNoisyPoses(params, [np.random.default_rng(s) for s in seeds])
+    assert by_seed.keys.tolist() == by_rng.keys.tolist()
+
+
+def test_a_groups_chunks_share_their_inputs_and_another_group_gets_its_own(tmp_path):
+    pytest.importorskip("numba")
+    from snpd.experiments import batch
+
+    def chunk(seeds, **over):
+        base = scenario_from_dict({"duration": 2, **over})
+        return [dataclasses.replace(base, seed=s) for s in seeds]
+
+    def series(scenarios):  # the group's runs simulated with their inputs made anew
+        return batch.build_run(scenarios).simulate("metrics", "compiled")
+
+    first, second = chunk([0, 1]), chunk([2, 3])
+    a = batch._simulate(first, "metrics", "compiled")
+    kept = dict(batch._INPUTS)
+    b = batch._simulate(second, "metrics", "compiled")
+    assert len(kept) == 1 and batch._INPUTS == kept  # the second chunk used the first's
+    other = chunk([2, 3], path={"kind": "circle", "radius": -0.8, "speed": 0.12},
+                  formation={"shape": "column", "followers": 1, "spacing": 0.7},
+                  formation_switches=[{"time": 1.0, "blend": 0.5, "shape": "column", "spacing": 0.5}])
+    c = batch._simulate(other, "metrics", "compiled")
+    assert batch._INPUTS != kept  # a new group: its own path and references
+    for got, scenarios in ((a, first), (b, second), (c, other)):
+        want = series(scenarios)
+        for name in want:
+            assert np.array_equal(got[name], want[name], equal_nan=True), name
+    assert not np.array_equal(c["error_norm"], b["error_norm"], equal_nan=True)
+
+    (tmp_path / "leader.csv").write_text("t,v,w\n0,0.1,0.0\n2,0.1,0.0\n")
+    csv_run = chunk([0], path={"kind": "csv", "file": str(tmp_path / "leader.csv")})
+    batch._simulate(csv_run, "metrics", "compiled")
+    (tmp_path / "leader.csv").write_text("t,v,w\n0,0.1,0.3\n2,0.1,0.3\n")  # the recording changed
+    turned = batch._simulate(csv_run, "metrics", "compiled")
+    assert np.array_equal(turned["error_norm"], series(csv_run)["error_norm"], equal_nan=True)

@@ -164,7 +164,29 @@ def _simulate(scenarios: Sequence[Scenario], record: str, engine: str,
             _say_once(f"the compiled engine does not support {unsupported}: these runs go to the numpy engine "
                       "(the same results, several times slower)")
             engine = "numpy"
+    if engine == "compiled":
+        return run.simulate(record, engine, inputs=_group_inputs(scenarios[0], base_dir, run))
     return run.simulate(record, engine)
+
+
+# the last group's per-step inputs (_group_inputs)
+_INPUTS: dict[tuple[str, str], Any] = {}
+
+
+def _group_inputs(s: Scenario, base_dir: str | Path | None, run: Any) -> Any:
+    """``run.inputs()`` of a group's runs (path, references and slip are the group's: group_key),
+    made once for the chunks of one group: 5 ms a chunk, a tenth of a second of a sweep of 10,000
+    runs of 50 s (measured). The last group's alone are kept: a sweep's chunks come group by group.
+    A recorded path is read anew for each chunk (its file may have changed since)."""
+    if getattr(s.path, "kind", None) == "csv":
+        return run.inputs()
+    key = (group_key(s), str(base_dir))
+    inputs = _INPUTS.get(key)
+    if inputs is None:
+        inputs = run.inputs()
+        _INPUTS.clear()
+        _INPUTS[key] = inputs
+    return inputs
 
 
 def compile_ahead(scenario: Scenario, base_dir: str | Path | None = None,

@@ -23,9 +23,9 @@ from snpd.control.neuron import SNPD
 from snpd.control.shapes import Formation, ReferenceSchedule, formation_from_spec
 from snpd.errors import ParameterError
 from snpd.sim.link_draws import link_uniforms
-from snpd.sim.loop import Progress, run_formation, simulate
+from snpd.sim.loop import ControlInputs, Progress, control_inputs, run_formation, simulate
 from snpd.sim.measurement import BatchNoisyPoses, NodeOdometryPoses, NoisyPoses, OdometryPoses
-from snpd.sim.noise import key_from
+from snpd.sim.noise import seed_key
 from snpd.sim.paths import LeaderPath, make_path
 
 if TYPE_CHECKING:
@@ -90,7 +90,7 @@ def links_of(scenarios: Sequence[Scenario], graph: Graph | None) -> LinkBuffer |
         return None
     delay = np.stack([s.consensus.link_matrix("link_delay", graph) for s in scenarios])
     loss = np.stack([s.consensus.link_matrix("link_loss", graph) for s in scenarios])
-    keys = np.array([key_from(np.random.default_rng(s.seed)) for s in scenarios], dtype=np.uint64)
+    keys = np.array([seed_key(s.seed) for s in scenarios], dtype=np.uint64)
     return LinkBuffer(delay, loss, lambda m: link_uniforms(keys, m))
 
 
@@ -249,11 +249,13 @@ class Run:
     scenario: Scenario  # the (first) scenario: duration, rates, robot
     single: bool  # built from one Scenario: series without a run axis
 
-    def simulate(self, record: str = "full", engine: str = "numpy", progress: Progress | None = None) -> dict[str, np.ndarray]:
+    def simulate(self, record: str = "full", engine: str = "numpy", progress: Progress | None = None,
+                 inputs: ControlInputs | None = None) -> dict[str, np.ndarray]:
         """The time series of :func:`snpd.sim.loop.run_formation` (a single run) or, for a batch,
         of :func:`snpd.sim.loop.simulate` with ``record`` (axes time, run, ...) or of
         :func:`snpd.sim.compiled.simulate_compiled` (``engine="compiled"``: metrics only, no
-        ``progress``: the kernel does not call back)."""
+        ``progress``: the kernel does not call back; ``inputs``: this run's :meth:`inputs`, made
+        before, else made there)."""
         w, s = self.wiring, self.scenario
         args = (w.path, w.follower_starts[0] if self.single else w.follower_starts, self.controller, self.camera,
                 s.duration, s.camera.rate, s.robot)
@@ -267,10 +269,16 @@ class Run:
         if engine == "compiled":
             from snpd.sim.compiled import simulate_compiled  # numba is an optional extra
 
-            return simulate_compiled(*args, wheel_time_constant=w.wheel_time_constant, **shared)
+            return simulate_compiled(*args, wheel_time_constant=w.wheel_time_constant, **shared, inputs=inputs)
         if engine != "numpy":
             raise ParameterError("engine", engine, "must be 'numpy' or 'compiled'")
         return simulate(*args, wheel_time_constant=w.wheel_time_constant, record=record, **shared, progress=progress)
+
+    def inputs(self) -> ControlInputs:
+        """What every run is given at each control step (:func:`snpd.sim.loop.control_inputs`)."""
+        w, s = self.wiring, self.scenario
+        return control_inputs(w.path, s.duration, s.camera.rate, w.follower_starts.shape[-2], self.controller.reference,
+                              w.schedule.at, w.slip)
 
 
 def build_run(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | None = None,
@@ -290,7 +298,7 @@ def build_run(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | N
     elif s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
     else:
-        camera = BatchNoisyPoses([s.camera for s in group], [np.random.default_rng(s.seed) for s in group])
+        camera = BatchNoisyPoses([s.camera for s in group], [s.seed for s in group])  # each default_rng(seed)'s key
     if callable(neurons):
         neurons = neurons()
     if neurons is None and not single:

@@ -55,7 +55,7 @@ from snpd.errors import ParameterError
 from snpd.control.neuron import ekf_components, input_components, pd_output, previous_error
 from snpd.sim import link_draws, measurement, noise, turtlebot3
 from snpd.sim.link_draws import link_draw_index, link_uniforms
-from snpd.sim.loop import control_inputs
+from snpd.sim.loop import ControlInputs, control_inputs
 from snpd.sim.measurement import BatchNoisyPoses, deliverable, draw_index, draws_per_frame, frame_jitter, kept_frame
 from snpd.sim.noise import normal, uniform
 from snpd.sim.paths import LeaderPath
@@ -651,13 +651,15 @@ def simulate_compiled(
     parents: Any = None,
     references: Callable[[float], np.ndarray] | None = None,
     slip: Callable[[float], np.ndarray] | None = None,
+    inputs: ControlInputs | None = None,
 ) -> dict[str, np.ndarray]:
     """:func:`snpd.sim.loop.simulate` with ``record="metrics"``, compiled; same arguments, same output
     (series with time first, then the run axis; views of run-major arrays). The controller is the
     leader-follower one or the consensus one (its graph one for all runs or one per run; its
     followers all follow robot 0, ``parents`` all 0; its links' delays and losses, if any, one for all
     runs or one per run, their loss draws keyed by the camera's keys as :func:`~snpd.experiments.build.links_of`
-    makes them)."""
+    makes them). ``inputs``: :func:`~snpd.sim.loop.control_inputs` of these arguments, made before
+    (the chunks of a sweep's group share them), read and not changed; by default made here."""
     if not isinstance(controller, (FormationController, ConsensusController)):
         raise ParameterError("controller.kind", getattr(controller, "kind", type(controller).__name__),
                              "the compiled engine runs the leader-follower and the consensus controllers only: "
@@ -677,7 +679,8 @@ def simulate_compiled(
                                      dtype=float), (B,))
     taus, leader_of_run = np.unique(tau, return_inverse=True)
     lead0 = np.asarray(path.initial_pose if leader_initial is None else leader_initial, dtype=float)
-    inputs = control_inputs(path, duration, rate, F, controller.reference, references, slip)
+    if inputs is None:
+        inputs = control_inputs(path, duration, rate, F, controller.reference, references, slip)
     n_steps = inputs.t.shape[0]
     net = _network(controller, camera, np.ascontiguousarray(inputs.t, dtype=float), B, F)
     slips = np.zeros((n_steps, F + 1, 2)) if inputs.slip is None else inputs.slip

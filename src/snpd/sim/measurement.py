@@ -48,7 +48,7 @@ import numpy as np
 from snpd.checks import fraction, integer, number_array, positive, wrap
 from snpd.elementwise import select
 from snpd.errors import ParameterError
-from snpd.sim.noise import key_from, normal, uniform
+from snpd.sim.noise import key_from, normal, seed_key, uniform
 from snpd.sim.odometry import OdometryParams, TurtleBot3NodeOdometry
 
 __all__ = ["MeasurementParams", "NoisyPoses", "BatchNoisyPoses", "OdometryPoses", "NodeOdometryPoses", "draws_per_frame",
@@ -131,14 +131,16 @@ class BatchNoisyPoses:
 
     measures = "truth"  # the loop hands it the true poses at exposure
 
-    def __init__(self, params: Sequence[MeasurementParams], rngs: Sequence[np.random.Generator]) -> None:
+    def __init__(self, params: Sequence[MeasurementParams], rngs: Sequence[np.random.Generator | int]) -> None:
+        # a run's generator, or its seed: the key of numpy.random.default_rng(seed) (noise.seed_key)
         if len(params) != len(rngs) or not params:
-            raise ParameterError("rngs", len(rngs), f"need one generator per run ({len(params)} runs)")
+            raise ParameterError("rngs", len(rngs), f"need one generator or seed per run ({len(params)} runs)")
         self.params = list(params)
         self.latency = np.array([p.latency_frames for p in params], dtype=np.int64)
         self.jitter = np.array([p.latency_jitter_frames for p in params], dtype=np.int64)
         self.drop_probability = np.array([p.drop_probability for p in params], dtype=float)
-        self.keys = np.array([key_from(g) for g in rngs], dtype=np.uint64)
+        self.keys = np.array([key_from(g) if isinstance(g, np.random.Generator) else seed_key(g) for g in rngs],
+                             dtype=np.uint64)
         self._size = int((self.latency + self.jitter).max()) + 1  # the frames that may still arrive
         self.delivered = np.full(len(params), -1, dtype=np.int64)
         self._window = int(self.jitter.max()) + 1  # frames a step looks at

@@ -16,13 +16,14 @@ Keys come from each run's ``numpy.random.Generator``, so a run stays reproducibl
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
 
 from snpd.elementwise import select
 
-__all__ = ["mix64", "uniform", "normal_quantile", "normal", "key_from"]
+__all__ = ["mix64", "uniform", "normal_quantile", "normal", "key_from", "seed_key"]
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -90,3 +91,10 @@ def normal(key: Any, i: Any) -> Any:
 def key_from(rng: np.random.Generator) -> np.uint64:
     """A stream key drawn from a generator (so a seed still fixes everything)."""
     return rng.integers(0, np.iinfo(np.uint64).max, dtype=np.uint64, endpoint=True)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def seed_key(seed: int) -> np.uint64:
+    """``key_from(numpy.random.default_rng(seed))``, remembered: the points of a sweep share their
+    seeds, and a generator takes 10 us to make (0.1 s of a 10,000-run sweep, measured)."""
+    return key_from(np.random.default_rng(seed))
