@@ -34,6 +34,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -189,11 +190,13 @@ def timed(owner, name, phase):
     fn = getattr(owner, name)
     def wrapper(*args, **kwargs):
         spent.setdefault(phase + ' from', time.perf_counter() - started)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return fn(*args, **kwargs)
         finally:
             spent[phase] = spent.get(phase, 0.0) + time.perf_counter() - t0
+            # the process's CPU time meanwhile: the kernel's own where nothing runs beside it (serial)
+            spent[phase + ' cpu'] = spent.get(phase + ' cpu', 0.0) + time.process_time() - c0
     setattr(owner, name, wrapper)
 for owner, name, phase in ((compiled, '_kernel', 'kernel'), (compiled, 'simulate_compiled', 'simulation'),
                            (batch, 'build_run', 'build'), (batch, '_summaries', 'metrics'), (sweep, 'finish_chunk', 'finish'),
@@ -206,6 +209,9 @@ try:
     runpy.run_module("snpd.cli", run_name="__main__")
 finally:
     spent['script'] = time.perf_counter() - started
+    import resource  # CPU seconds of this process and of its figure processes (ended and waited for by now)
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    spent['cpu own'], spent['cpu figures'] = own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime
     print("phases=" + json.dumps(spent), file=sys.stderr)
 """
 
@@ -248,6 +254,19 @@ def bench_sweep_cli(seeds: int, duration: float, repeats: int) -> tuple[list[dic
                 phases = json.loads(done.stderr.rsplit("phases=", 1)[1].splitlines()[0])
                 out[serial].append({**phases, "wall": time.perf_counter() - t0})
     return out
+
+
+def bound_verdict(p: dict[str, float], floor: Callable[[dict[str, float]], float]) -> str:
+    """What the CPU-time bound says of the 1.5x target, in the numbers of repeat ``p``."""
+    beside = p["cpu own"] + p["cpu figures"] - p["kernel cpu"]
+    allowed = 3 * p["kernel"] - p["kernel cpu"]
+    if floor(p) <= 1.5:
+        return (f"The bound ({floor(p):.2f}) is within the target of 1.5: what is left is overlap, the parts that wait on "
+                "each other (imports before the runs, the figures after them).")
+    return (f"The target of 1.5 is below this bound ({floor(p):.2f}): no overlap of the command's parts reaches it on "
+            f"{os.cpu_count()} cores. It needs the CPU time beside the kernel cut from {beside:.2f} s to at most "
+            f"{allowed:.2f} s ({100 * (1 - allowed / beside):.0f} % less) and then perfectly overlapped, though the "
+            "imports come before the runs and the figures after them.")
 
 
 def profile_compiled(B: int, duration: float, top: int = 10) -> list[tuple[str, float]]:
@@ -303,6 +322,11 @@ def main() -> None:
     cli_best = min(range(len(cli)), key=lambda i: ratios[i])
     # against the kernel alone: the work beside it in the command's thread slows it somewhat
     alone = [p["wall"] / s["kernel"] for p, s in zip(phases, serial)]
+
+    def floor(p: dict[str, float]) -> float:  # all its CPU time on 2 cores, in kernel wall times
+        return (p["cpu own"] + p["cpu figures"]) / 2 / p["kernel"]
+
+    floor_of = min(serial, key=floor)
     print(f"snpd sweep of {n_sweep} runs x 50 s: " + ", ".join(f"{w:.1f} s wall, {k:.1f} s kernel" for w, k in cli), flush=True)
     prof_B, prof_s = (1000, 5.0) if q else (10_000, 50.0)
     prof = profile_compiled(prof_B, prof_s)
@@ -395,6 +419,27 @@ def main() -> None:
         f"| {min(p['wall'] for p in serial):.1f} s, {min(p['kernel'] for p in serial):.1f} s |",
         f"| ratio of the wall time to that kernel alone (each repeat to the one after it) | {min(alone):.2f} "
         f"(median {float(np.median(alone)):.2f}) |",
+        "",
+        "What the command's processes spend in CPU time, in the repeats with the chunks one after another (there",
+        "the process's CPU time during the kernel's calls is the kernel's own). Two cores give at most two CPU",
+        "seconds a second, so the whole command's CPU time halved is the least wall time any overlap of its",
+        "parts could reach:",
+        "",
+        "| CPU time of the sweep command (best repeat by that bound; the range over the repeats) | s |",
+        "|---|---|",
+        f"| the kernel (on both cores; its wall time {floor_of['kernel']:.2f} s) | {floor_of['kernel cpu']:.2f} "
+        f"({min(p['kernel cpu'] for p in serial):.2f}-{max(p['kernel cpu'] for p in serial):.2f}) |",
+        f"| the command's process besides (imports, numba's loading, expansion, set-up, metrics, rows, tables) "
+        f"| {floor_of['cpu own'] - floor_of['kernel cpu']:.2f} "
+        f"({min(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}-{max(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}) |",
+        f"| the figures' processes (matplotlib's import and warm-up, five figures) | {floor_of['cpu figures']:.2f} "
+        f"({min(p['cpu figures'] for p in serial):.2f}-{max(p['cpu figures'] for p in serial):.2f}) |",
+        f"| all of it, halved: the least wall time on 2 cores | {floor(floor_of) * floor_of['kernel']:.2f} |",
+        f"| that least wall time ÷ the kernel's wall time | {floor(floor_of):.2f} (median {float(np.median([floor(p) for p in serial])):.2f}) |",
+        f"| CPU time beside the kernel that a ratio of 1.5 allows (3 × the kernel's wall − its CPU) | "
+        f"{3 * floor_of['kernel'] - floor_of['kernel cpu']:.2f} |",
+        "",
+        bound_verdict(floor_of, floor),
         "",
         f"Where that command's time goes, phase by phase (timed inside each repeat's process; the best repeat, "
         f"and the least and most over the {len(cli)} repeats). The chunks of runs are simulated one after "

@@ -108,3 +108,17 @@ def test_run_py_with_a_script_failing_on_its_imports_leaves_docs_as_they_were(tm
     assert proc.returncode == 1
     assert contents(docs) == before
     assert "perception.py failed: nothing written" in proc.stderr
+
+
+def test_the_readmes_speed_numbers_are_on_the_benchmark_pages():
+    # the README quotes the measured numbers by hand: each must be one that benchmarks/run.py wrote
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    speed = readme[readme.index("\n## Speed\n"):]
+    speed = speed[:speed.index("\n## ", 1)]
+    measured = re.findall(r"(?<![\w.,])\d{1,3}(?:,\d{3})+(?:\.\d+)?(?![\w])|(?<![\w.,])\d+\.\d+(?![\w])", speed)
+    assert len(measured) >= 20, speed
+    pages = "\n".join(p.read_text() for p in sorted((ROOT / "docs").glob("benchmarks*.md")))
+    for n in measured:
+        assert re.search(rf"(?<![\d.,]){re.escape(n)}(?![\d])", pages), f"README's {n} is on no docs/benchmarks*.md page"
