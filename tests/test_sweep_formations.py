@@ -75,7 +75,11 @@ def test_summary_csv_has_the_formation_failure_fraction(numpy_sweep):
     _, rows = read_results(numpy_sweep)
     worst = [r["worst_rms_error_last_10s_m"] for r in rows if r["disturbances"] == str(STUCK)]
     assert stuck["worst_rms_error_last_10s_m_mean"] == pytest.approx(sum(worst) / 2, rel=1e-12)
-    assert stuck["worst_rms_error_last_10s_m_ci95"] > 0 and "any_failed_ci95" in stuck
+    assert stuck["worst_rms_error_last_10s_m_ci95"] > 0
+    # every run agrees at each point: the Wilson interval of 2 runs, not a t-interval of width 0
+    assert (stuck["any_failed_fraction_low"], stuck["any_failed_fraction_high"]) == pytest.approx((0.342380, 1.0), abs=1e-6)
+    assert (single["any_failed_fraction_low"], single["any_failed_fraction_high"]) == pytest.approx((0.0, 0.657620), abs=1e-6)
+    assert (three["failure_fraction_low"], three["failure_fraction_high"]) == pytest.approx((0.0, 0.657620), abs=1e-6)
 
 
 def test_a_formation_sweep_resumes_with_its_columns(numpy_sweep, tmp_path):

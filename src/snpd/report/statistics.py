@@ -1,4 +1,5 @@
-"""Statistics of repeated runs: Student-t quantiles and mean +- confidence intervals.
+"""Statistics of repeated runs: Student-t quantiles, mean +- confidence intervals, and the Wilson
+score interval of a fraction (how often runs fail).
 
 Pure Python and numpy (no matplotlib), so the experiments and the tables can use it anywhere.
 """
@@ -7,11 +8,12 @@ from __future__ import annotations
 
 import functools
 import math
+from statistics import NormalDist
 from typing import Sequence
 
 import numpy as np
 
-__all__ = ["t_quantile", "mean_ci"]
+__all__ = ["t_quantile", "mean_ci", "wilson_interval"]
 
 
 def _t_central(t: float, dof: int) -> float:
@@ -59,3 +61,19 @@ def mean_ci(values: Sequence[float], confidence: float = 0.95) -> tuple[float | 
         return None, None
     half = float(t_quantile(0.5 + confidence / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else None
     return float(x.mean()), half
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float | None, float | None]:
+    """The Wilson score interval ``(low, high)`` of a fraction, ``k`` of ``n`` runs (Wilson 1927; the
+    interval Brown, Cai and DasGupta 2001 recommend for small ``n``). Unlike a t-interval of the 0/1
+    values it is not empty when every run agrees: 0 of 20 gives (0, 0.161). (None, None) without runs."""
+    if n < 0 or not 0 <= k <= n:
+        raise ValueError(f"k={k!r}, n={n!r}: need 0 <= k <= n")
+    if n == 0:
+        return None, None
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p, z2 = k / n, z * z / n
+    centre = (p + z2 / 2) / (1 + z2)
+    half = z / (1 + z2) * math.sqrt(p * (1 - p) / n + z2 / (4 * n))
+    # exact ends where every run agrees (the formula's are off by rounding there)
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))

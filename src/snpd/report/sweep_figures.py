@@ -1,7 +1,8 @@
 """Figures of a sweep's aggregates (:func:`snpd.report.tables.aggregate`): each metric against the
 first swept parameter (lambda in the preset), one line per value of the others, with the 95 %
-interval as a band; a failure heat map for two axes. In a sweep of formations the failure fraction
-drawn is of the runs where some follower fails (``any_failed_fraction``), and the labels say so.
+interval as a band (a failure fraction's is the Wilson score interval); a failure heat map for two
+axes. In a sweep of formations the failure fraction drawn is of the runs where some follower fails
+(``any_failed_fraction``), and the labels say so.
 """
 
 from __future__ import annotations
@@ -160,13 +161,18 @@ def _failure_figure(agg, params, axis: _Axis, duration: float | None, path: Path
     failed, failed_label, whose = _failed(agg)
     for i, (label, rows) in enumerate(_series(agg, params, x)):
         xv = np.array([at(r[x]) for r in rows])
-        a1.plot(xv, [r[failed] for r in rows], "o-", color=f"C{i}", label=label)
+        frac = np.array([r[failed] for r in rows])
+        bars = [frac - [r[f"{failed}_low"] for r in rows], [r[f"{failed}_high"] for r in rows] - frac]
+        # fractions of several lines often coincide (all 0 or all 1): each line's markers a size
+        # smaller than the one before, so that those drawn first still show around the later ones
+        a1.errorbar(xv, frac, yerr=bars, fmt="o-", color=f"C{i}", label=label, ms=max(3.0, 9.0 - 1.5 * i),
+                    capsize=3, elinewidth=1)
         med = np.array([np.nan if r["failure_time_median_s"] is None else r["failure_time_median_s"] for r in rows])
         lo = np.array([np.nan if r["failure_time_q25_s"] is None else r["failure_time_q25_s"] for r in rows])
         hi = np.array([np.nan if r["failure_time_q75_s"] is None else r["failure_time_q75_s"] for r in rows])
         a2.plot(xv, med, "o-", color=f"C{i}", label=label)
         a2.fill_between(xv, lo, hi, color=f"C{i}", alpha=0.2)
-    a1.set_ylabel(failed_label)
+    a1.set_ylabel(f"{failed_label}\n(bars: 95 % Wilson interval)")
     a1.set_ylim(-0.03, 1.03)
     a2.set_ylabel(f"failure time{whose} of failing runs [s]\n(median, band: quartiles)")
     if duration:

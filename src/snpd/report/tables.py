@@ -1,12 +1,14 @@
 """Tables: the reproduction's comparison, and a sweep's per-point aggregates (``summary.csv``).
 
 A sweep's rows (``results.csv``) are grouped by their swept parameters (every column between ``seed``
-and the metrics); each group gets its run count, failure fraction, failure-time quartiles and, for
-the main metrics, the mean with a 95 % Student-t interval. A sweep of formations (results.csv with
-the ``any_failed`` column: some run has several followers) gets the formation's aggregates after
-them: ``any_failed_fraction`` (runs where some follower failed) with its interval
-``any_failed_ci95`` (the same Student-t interval, of the 0/1 values), and the means of
-``followers_failed`` and the worst follower's windowed RMS error.
+and the metrics); each group gets its run count, failure fraction with its 95 % Wilson score
+interval (``failure_fraction_low``, ``failure_fraction_high``: not empty when every run agrees, as a
+t-interval of the 0/1 values would be), failure-time quartiles and, for the main metrics, the mean
+with the half-width of its 95 % Student-t interval (``_ci95``). A sweep of formations (results.csv
+with the ``any_failed`` column: some run has several followers) gets the formation's aggregates
+after them: ``any_failed_fraction`` (runs where some follower failed) with its Wilson interval
+(``any_failed_fraction_low``, ``_high``), and the means of ``followers_failed`` and the worst
+follower's windowed RMS error.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from snpd.report.keys import DEFAULT_WINDOW, last_key, sweep_last_key, window_key
-from snpd.report.statistics import mean_ci
+from snpd.report.statistics import mean_ci, wilson_interval
 
 __all__ = ["comparison_table", "read_results", "aggregate", "write_aggregate", "value_order", "MEAN_METRICS"]
 
@@ -133,13 +135,17 @@ def aggregate(params: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[dic
         n = len(g)
         ft = np.array([r["failure_time_s"] for r in g if r["failure_time_s"] is not None], dtype=float)
         row: dict[str, Any] = dict(zip(params, key))
-        row.update(n=n, failure_fraction=float(np.mean([r["failed"] for r in g])),
-                   failure_time_median_s=float(np.median(ft)) if ft.size else None,
+        failed = sum(r["failed"] for r in g)
+        row.update(n=n, failure_fraction=float(np.mean([r["failed"] for r in g])))
+        row["failure_fraction_low"], row["failure_fraction_high"] = wilson_interval(failed, n)
+        row.update(failure_time_median_s=float(np.median(ft)) if ft.size else None,
                    failure_time_q25_s=float(np.quantile(ft, 0.25)) if ft.size else None,
                    failure_time_q75_s=float(np.quantile(ft, 0.75)) if ft.size else None)
         _means(row, g, MEAN_METRICS, last)
         if "any_failed" in g[0]:  # a sweep of formations (snpd.experiments.sweep.formation_columns)
-            row["any_failed_fraction"], row["any_failed_ci95"] = mean_ci([r["any_failed"] for r in g])
+            any_failed = [r["any_failed"] for r in g]
+            row["any_failed_fraction"] = float(np.mean(any_failed))
+            row["any_failed_fraction_low"], row["any_failed_fraction_high"] = wilson_interval(sum(any_failed), n)
             _means(row, g, FORMATION_MEANS, last)
         out.append(row)
     return out
