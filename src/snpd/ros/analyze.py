@@ -33,7 +33,7 @@ from snpd.report.figures import write_figures
 from snpd.ros.settings import Settings, load_settings
 from snpd.ros.state_layout import STATE_FIELDS  # no ROS import: analysis runs anywhere
 
-__all__ = ["read_bag", "check_bag", "series_from_bag", "analyze", "GAP_PERIODS"]
+__all__ = ["read_bag", "check_bag", "series_from_bag", "with_gap_rows", "place_errors", "analyze", "GAP_PERIODS"]
 
 # a series with no sample for longer than this many camera periods has a gap (chosen: one lost or
 # skipped frame, two periods between samples, is normal; two in a row are not; the half period is
@@ -155,7 +155,7 @@ def _gaps(name: str, t_src: np.ndarray, t0: float, t_end: float, max_age: float)
             for i in k]
 
 
-def _with_gap_rows(series: dict[str, np.ndarray], max_age: float) -> dict[str, np.ndarray]:
+def with_gap_rows(series: dict[str, np.ndarray], max_age: float) -> dict[str, np.ndarray]:
     """``series`` with one all-NaN row (``valid`` and ``saturated`` False) in each gap of its own
     time column, so that plotted lines break there."""
     t = series["t"]
@@ -329,7 +329,7 @@ def analyze(bag: str | Path, out_dir: str | Path, config: str | Path | None = No
     summary = summarize(rows, s)
     summary["metrics_window"] = window
     summary["recording"] = {"bag": str(bag), "topics": data["counts"], **extra}
-    shown = _with_gap_rows(series, extra["gap_threshold_s"])
+    shown = with_gap_rows(series, extra["gap_threshold_s"])
     with folder_written_whole(out_dir) as out:
         write_run(out, shown, summary, (Path(cfg).read_text() if cfg else "# defaults\n"))
         write_figures({"recorded": (shown, summary)}, out, (s.controller.limits.v_max, s.controller.limits.w_max), s.metrics)

@@ -26,7 +26,7 @@ import numpy as np
 from snpd.experiments.camera_frames import JPEG_QUALITY, CameraFrames
 from snpd.experiments.config import ConfigError
 from snpd.experiments.records import timeseries_columns
-from snpd.ros.analyze import _with_gap_rows, check_bag, place_errors, read_bag, series_from_bag
+from snpd.ros.analyze import check_bag, place_errors, read_bag, series_from_bag, with_gap_rows
 from snpd.ros.settings import Settings, load_settings
 from snpd.ros.state_layout import STATE_FIELDS
 
@@ -193,7 +193,7 @@ def bag_runs(bag: str | Path, where: str = "BAG") -> dict[str, tuple[dict[str, n
         raise ConfigError(f"{where} ({cfg.name}): {exc.name}", exc.value, exc.reason) from exc
     data = read_bag(bag, settings)
     series, extra = series_from_bag(data, settings, str(bag))
-    shown = _with_gap_rows(series, extra["gap_threshold_s"])  # the rows of snpd analyze's timeseries.csv
+    shown = with_gap_rows(series, extra["gap_threshold_s"])  # the rows of snpd analyze's timeseries.csv
     try:
         camera = camera_frames(bag, time_origin(data, settings))
     except Exception as exc:  # noqa: BLE001 - as read_bag: whatever rosbags raises, the bag is unreadable
