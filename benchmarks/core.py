@@ -199,7 +199,7 @@ def timed(owner, name, phase):
             spent[phase + ' cpu'] = spent.get(phase + ' cpu', 0.0) + time.process_time() - c0
     setattr(owner, name, wrapper)
 for owner, name, phase in ((compiled, '_kernel', 'kernel'), (compiled, 'simulate_compiled', 'simulation'),
-                           (batch, 'build_run', 'build'), (batch, '_summaries', 'metrics'), (sweep, 'finish_chunk', 'finish'),
+                           (batch, 'build_run', 'build'), (batch, 'summaries_of', 'metrics'), (sweep, 'finish_chunk', 'finish'),
                            (sweep, 'expand', 'expand'), (sweep, 'run_sweep', 'runs'),
                            (tables, 'read_results', 'tables'), (tables, 'aggregate', 'tables'),
                            (tables, 'write_aggregate', 'tables'), (sweep_figures.FigureProcess, 'plot', 'figures')):

@@ -9,10 +9,12 @@ everything, the raw images too, and with ``--record`` the localizer draws ``/cam
 every 15th image), once as it is and once with ``--rerun live.rrd`` as well (the ``rerun_bridge``
 streaming the series every 0.5 s and the detections at 2 Hz to a file, at nice 10). The two modes alternate,
 the first mode of each repeat alternating too, so that the shared machine's load falls on both
-alike. From each bag, as ``snpd analyze`` reports them (:func:`snpd.ros.analyze.latency`): the
-pose -> cmd_vel latency (a follower pose's arrival at the recorder to the arrival of the cmd_vel
-computed from it) and the image -> cmd_vel latency (the image's arrival to that cmd_vel's), median
-and p99. Also the bridge's own time per batch (its log), the stream's size, and the control steps
+alike. From each bag, as ``snpd analyze`` reports it (:func:`snpd.ros.analyze.latency`): the
+image -> cmd_vel latency (the image's arrival at the recorder to the arrival of the cmd_vel computed
+from it), median and p99. Not the pose -> cmd_vel latency ``snpd analyze`` also gives: in this graph
+the controller takes the poses from the localizer in its own process before they are published
+(``ros.localizer_in_controller``, the default), so a pose mostly reaches the recorder after its
+cmd_vel: that latency is the order in which the recorder gets the two, not the loop's. Also the bridge's own time per batch (its log), the stream's size, and the control steps
 recorded. ROS on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) in a ``ROS_DOMAIN_ID``
 claimed with the tests' lock (tests/ros/ros_helpers.py).
 """
@@ -56,7 +58,7 @@ def one_run(work: Path, env: dict, name: str, duration: float, stream: bool) -> 
     settings = load_settings(run / "bag" / "snpd_config.yaml")
     data = read_bag(run / "bag", settings)
     lat = latency(data, settings)
-    out = {"pose": lat, "image": lat.get("image", {"samples": 0}),
+    out = {"image": lat.get("image", {"samples": 0}),
            "steps": int(sum((s[:, 3] == 1.0).sum() for s in data["state"].values()))}  # column 3: valid
     if stream:
         log = (run / "logs" / "rerun_bridge.log").read_text()
@@ -82,19 +84,21 @@ def page(res: dict[str, list[dict]], duration: float, argline: str, loads: tuple
              f"load average {loads[0]:.1f} before, {loads[1]:.1f} after; the machine is shared). Each run: the twin's "
              f"rendered graph (`camera_kind: render`) for {duration:g} s of the leader's path, recorded with "
              "`--record` (raw images included), without and with `--rerun FILE.rrd` (the `rerun_bridge` node), "
-             "the two alternating. Latencies as `snpd analyze` reports them from the bag: arrival at the "
-             "recorder of a follower's pose, or of the image, to the arrival of the `cmd_vel` computed from it.", "",
-             "| run | mode | pose -> cmd_vel median / p99 (ms) | image -> cmd_vel median / p99 (ms) | control steps | "
+             "the two alternating. The latency as `snpd analyze` reports it from the bag: arrival at the "
+             "recorder of the image to the arrival of the `cmd_vel` computed from it. (Not a follower pose's "
+             "arrival: the controller takes the poses from the localizer in its own process before they are "
+             "published, `ros.localizer_in_controller`, so they reach the recorder after the `cmd_vel`.)", "",
+             "| run | mode | image -> cmd_vel median / p99 (ms) | control steps | "
              "bridge per batch median / p99 (ms) | stream |",
-             "|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|"]
     order = sorted(((r["order"], mode, r) for mode, runs in res.items() for r in runs), key=lambda x: x[0])
     for k, mode, r in order:
-        pose, img = r["pose"], r["image"]
+        img = r["image"]
         bridge = (f"{r['batch_median_ms']:.1f} / {r['batch_p99_ms']:.1f} ({r['batches']} batches)"
                   if "batches" in r else "-")
         size = f"{r['rrd_bytes'] / 1e6:.1f} MB" if "rrd_bytes" in r else "-"
-        lines.append(f"| {k + 1} | {mode} | {1e3 * pose['median_s']:.1f} / {1e3 * pose['p99_s']:.1f} | "
-                     f"{1e3 * img['median_s']:.1f} / {1e3 * img['p99_s']:.1f} | {r['steps']} | {bridge} | {size} |")
+        lines.append(f"| {k + 1} | {mode} | {1e3 * img['median_s']:.1f} / {1e3 * img['p99_s']:.1f} | {r['steps']} | "
+                     f"{bridge} | {size} |")
     a, b = (res[m] for m in MODES)
 
     def spread(mode: str, part: str, key: str) -> tuple[float, float, float]:
@@ -109,8 +113,7 @@ def page(res: dict[str, list[dict]], duration: float, argline: str, loads: tuple
 
     batch = [r["batch_median_ms"] for r in b]
     lines += ["", "Over the runs (median of each run's figure, and the range of the runs): "
-              + "; ".join([compare("pose", "median_s", "pose -> cmd_vel median"), compare("pose", "p99_s", "p99"),
-                           compare("image", "median_s", "image -> cmd_vel median"), compare("image", "p99_s", "p99")])
+              + "; ".join([compare("image", "median_s", "image -> cmd_vel median"), compare("image", "p99_s", "p99")])
               + f". Control steps recorded: {np.mean([r['steps'] for r in a]):.0f} and {np.mean([r['steps'] for r in b]):.0f} "
               f"a run (a slowed loop would drop frames and steps). The bridge spends a median {np.median(batch):.1f} ms per "
               f"batch ({1 / SERIES_PERIOD:g} a second: {100 * np.median(batch) * 1e-3 / SERIES_PERIOD:.1f} % of a core) in "
@@ -143,10 +146,10 @@ def main() -> int:
                 r["order"] = k
                 res[mode].append(r)
                 k += 1
-                print(f"run {k}/{2 * repeats} ({mode}): pose -> cmd_vel median {1e3 * r['pose'].get('median_s', np.nan):.1f} ms, "
-                      f"image -> cmd_vel median {1e3 * r['image'].get('median_s', np.nan):.1f} ms", flush=True)
+                print(f"run {k}/{2 * repeats} ({mode}): image -> cmd_vel median "
+                      f"{1e3 * r['image'].get('median_s', np.nan):.1f} ms", flush=True)
     for mode, runs in res.items():  # a graph that measured nothing: say so, write nothing
-        if any(not r["pose"].get("samples") or not r["image"].get("samples") for r in runs):
+        if any(not r["image"].get("samples") for r in runs):
             print(f"{mode}: a run without latency samples", file=sys.stderr)
             return 1
     argline = "--quick" if args.quick else f"--duration {duration:g} --repeats {repeats}"

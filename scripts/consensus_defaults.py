@@ -5,8 +5,9 @@ x ``consensus.normalize`` false / true at 1, 2 and 3 frames of latency, and the 
 controller as the reference) on the numpy engine, 20 seeds a point, and writes one markdown table
 per formation, every number from the runs. The runs are those of ``snpd sweep --config FILE
 --engine numpy`` (the sweep's expansion and :func:`snpd.experiments.batch.run_batch`), but the
-table needs every follower's metrics, which a sweep's ``results.csv`` does not hold (it has the
-first follower's): each file's per-run, per-follower metrics are kept in ``--out/NAME.json``, and
+table needs every follower's saturated share, which a sweep's ``results.csv`` does not hold (it has
+the first follower's metrics and the formation's worst errors): each file's per-run, per-follower
+metrics are kept in ``--out/NAME.json``, and
 a file there for the same sweep is read again, not rerun. ``--duration``, ``--seeds``,
 ``--latencies`` and ``--graphs`` shorten the study (a quick look and the tests); the published
 page uses the files as they are.

@@ -145,7 +145,7 @@ def run_numbers(series: dict[str, np.ndarray], members: Sequence[Any], full: boo
     settling time and second-half RMS and peak error; the closest approach; with a stuck robot, the
     healthy robots' error after it stopped and every robot's distance to it; with ``modes`` (a full
     record), the error in the graph's modes (:func:`mode_numbers`)."""
-    from snpd.experiments.batch import _summaries  # run_batch's summaries of a simulated group
+    from snpd.experiments.batch import summaries_of  # run_batch's summaries of a simulated group
     from snpd.experiments.compare import settling_time
     from snpd.experiments.metrics import string_stability
 
@@ -157,7 +157,7 @@ def run_numbers(series: dict[str, np.ndarray], members: Sequence[Any], full: boo
         series["weights_max"] = np.stack([wx.max(axis=0), wy.max(axis=0)])
     t, err = series["t"], series["error_norm"]  # err (time, run, follower)
     s0 = members[0]
-    summaries = _summaries(series, members)
+    summaries = summaries_of(series, members)
     F = err.shape[2]
     out = []
     for b, summary in enumerate(summaries):

@@ -55,7 +55,7 @@ def test_compiled_metrics_of_a_batch_equal_numpy(tmp_path) -> None:
     scenarios = [scenario_from_dict({"duration": 20.0, "seed": s, "controller": {"neuron": {"lam": lam}}})
                  for s in range(6) for lam in (0.0, 0.01)]
     series = batch._simulate(scenarios, "metrics", "compiled")
-    assert repr(batch._summaries(series, scenarios, compiled=True)) == repr(batch._summaries(series, scenarios))
+    assert repr(batch.summaries_of(series, scenarios, compiled=True)) == repr(batch.summaries_of(series, scenarios))
 
 
 def test_kernels_are_cached_only_with_the_metrics_kernel(tmp_path, monkeypatch) -> None:

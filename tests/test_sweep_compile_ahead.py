@@ -47,3 +47,19 @@ def test_consensus_with_links_has_a_kernel_of_its_own(tmp_path, monkeypatch):
     _, scenarios = sweep.expand(spec)
     assert batch.choose_engine("auto", scenarios) == "compiled"  # both cached (as the fake says)
     assert asked == ["consensus", "consensus_links"]
+
+
+def test_every_kernel_kind_names_a_compiled_kernel():
+    # batch.kernel_kind's names are the keys of the compiled module's kernels, spelled twice by hand
+    from snpd.control.formation import CONTROLLER_KINDS
+    from snpd.experiments.batch import kernel_kind
+    from snpd.experiments.config import scenario_from_dict
+    from snpd.sim import compiled
+
+    wedge = {"formation": {"shape": "wedge", "followers": 2, "spacing": 0.4}}
+    kinds = {kernel_kind(scenario_from_dict({**wedge, "controller": {"kind": k}})) for k in CONTROLLER_KINDS}
+    kinds.add(kernel_kind(scenario_from_dict({**wedge, "controller": {"kind": "consensus"},
+                                              "consensus": {"link_loss": 0.1}})))
+    assert kinds == set(compiled._KERNELS)
+    for name in compiled._KERNELS.values():
+        assert callable(getattr(compiled, name))

@@ -261,7 +261,7 @@ def test_ctrl_c_while_a_chunk_runs_ahead_keeps_the_chunks_written(tmp_path, caps
     from snpd.cli import main
     from snpd.experiments import batch
 
-    real, calls = batch._summaries, []
+    real, calls = batch.summaries_of, []
 
     def second_interrupted(*args, **kwargs):  # this thread, the third chunk running in the other
         calls.append(1)
@@ -269,13 +269,13 @@ def test_ctrl_c_while_a_chunk_runs_ahead_keeps_the_chunks_written(tmp_path, caps
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(batch, "_summaries", second_interrupted)
+    monkeypatch.setattr(batch, "summaries_of", second_interrupted)
     assert main(_sweep_args(tmp_path, "cut")) == 130
     assert "snpd sweep: interrupted; results so far kept in" in capsys.readouterr().err
     out = tmp_path / "cut"
     assert _data_lines(out / "results.csv") == whole[:4]
     assert not _chunk_thread_alive()
-    monkeypatch.setattr(batch, "_summaries", real)
+    monkeypatch.setattr(batch, "summaries_of", real)
     assert main([*_sweep_args(tmp_path, "cut"), "--resume"]) == 0
     assert (out / "summary.csv").read_bytes() == (tmp_path / "whole" / "summary.csv").read_bytes()
     assert sorted(_data_lines(out / "results.csv")) == sorted(whole)

@@ -278,22 +278,28 @@ def _view_draws_the_ring(rrd):
             np.testing.assert_allclose(np.array(strip)[:, :2], [where[robots[a]][at], where[robots[b]][at]], atol=1e-6)
 
 
-def test_a_lost_robot_in_the_twin_stops_the_followers_that_hear_it(tmp_path, ros_env):
-    """The line 1 - 2 - 3 in render mode (the localizer in the controller's process), tb3_3's tag lost
-    for good once the lead robot has driven 0.3 m (tests/ros/pose_pixels_vision.py): tb3_2 and tb3_3
-    get zero within the stale limit of tb3_3's last pose, and stay stopped; tb3_1 drives on."""
+@pytest.mark.parametrize("in_controller", [True, False], ids=["localizer in the controller", "localizer apart"])
+def test_a_lost_robot_in_the_twin_stops_the_followers_that_hear_it(tmp_path, ros_env, in_controller):
+    """The line 1 - 2 - 3 in render mode, tb3_3's tag lost for good once the lead robot has driven
+    0.3 m (tests/ros/pose_pixels_vision.py): tb3_2 and tb3_3 get zero within the stale limit of
+    tb3_3's last pose, and stay stopped; tb3_1 drives on. With the localizer in the controller's
+    process (the default: poses handed over in process) and in a process of its own (the poses
+    through DDS, as on robots with the camera on another machine)."""
     pytest.importorskip("rclpy")
     from snpd.ros.analyze import read_bag
     from snpd.ros.settings import load_settings
 
     config = {**LINE, "duration": 14, "path": {"kind": "straight", "speed": 0.1}, "camera_kind": "render",
-              "ros": {**LINE["ros"], "renderer": "pose_pixels_vision:make_render", "locator": "pose_pixels_vision:make_locate"}}
+              "ros": {**LINE["ros"], "renderer": "pose_pixels_vision:make_render", "locator": "pose_pixels_vision:make_locate",
+                      "localizer_in_controller": in_controller}}
     cfg, bag, logs = tmp_path / "line.yaml", tmp_path / "bag", tmp_path / "logs"
     cfg.write_text(yaml.safe_dump(config))
     r = _snpd(["ros", "bringup", "--twin", "--config", cfg, "--record", bag, "--log-dir", logs], ros_env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     settings = load_settings(cfg)
-    assert settings.ros.localizer_in_controller  # the default: poses handed over in process
+    assert settings.ros.localizer_in_controller == in_controller
+    nodes = {p.stem for p in logs.glob("*.log")}
+    assert ("localizer" in nodes) != in_controller, nodes  # its own node (and log) only when apart
     data = read_bag(bag, settings)
     last = data["pose"]["tb3_3"][-1, 1]  # the stamp of tb3_3's last pose
     assert data["pose"]["tb3_1"][-1, 1] > last + 3.0, "the run did not go on 3 s after tb3_3 was lost"

@@ -36,7 +36,7 @@ from snpd.experiments.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
-__all__ = ["run_batch", "simulate_batch", "summarize_batch", "Simulated", "compile_ahead", "kernel_kind", "simulate_group", "group_key", "group_keys", "resolve_engine", "choose_engine", "compiled_available", "control_steps", "ENGINES"]
+__all__ = ["run_batch", "simulate_batch", "summarize_batch", "summaries_of", "Simulated", "compile_ahead", "kernel_kind", "simulate_group", "group_key", "group_keys", "resolve_engine", "choose_engine", "compiled_available", "control_steps", "ENGINES"]
 
 ENGINES = ("auto", "compiled", "numpy")
 # "auto" compiles for at least this many control steps (about 5 s of the numpy engine), and loads
@@ -199,7 +199,7 @@ def compile_ahead(scenario: Scenario, base_dir: str | Path | None = None,
         return False
     if compiling is not None:
         compiling()
-    _summaries(_simulate([scenario], "metrics", "compiled", base_dir), [scenario], compiled=True)  # both kernels
+    summaries_of(_simulate([scenario], "metrics", "compiled", base_dir), [scenario], compiled=True)  # both kernels
     return True
 
 
@@ -217,8 +217,10 @@ def _say_once(message: str) -> None:
     log.warning(message)
 
 
-def _summaries(series: dict[str, np.ndarray], scenarios: Sequence[Scenario], compiled: bool = False) -> list[dict[str, Any]]:
-    """The runs' summaries from their series; ``compiled``: the metrics by the compiled engine's
+def summaries_of(series: dict[str, np.ndarray], scenarios: Sequence[Scenario], compiled: bool = False) -> list[dict[str, Any]]:
+    """The summaries (:func:`snpd.experiments.metrics.summarize`'s, in :func:`run_batch`'s order) of
+    the runs of one group from their series (:func:`simulate_group`'s with ``record="metrics"`` or
+    more), for work that needs the series too; ``compiled``: the metrics by the compiled engine's
     kernel (the same numbers; numba installed)."""
     t, s0 = series["t"], scenarios[0]
     err, sat = series["error_norm"], series["saturated"]  # (time, run, follower)
@@ -273,6 +275,6 @@ def summarize_batch(done: Simulated) -> list[dict[str, Any]]:
     """The runs' summaries of a :func:`simulate_batch`, in the order its scenarios were given."""
     results = list(done.results)
     for chunk, series, members, engine in done.pieces:
-        for i, summary in zip(chunk, _summaries(series, members, engine == "compiled")):
+        for i, summary in zip(chunk, summaries_of(series, members, engine == "compiled")):
             results[i] = summary
     return results  # type: ignore[return-value]
