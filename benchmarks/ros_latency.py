@@ -503,7 +503,7 @@ def breakdown(res: dict, echo: dict, parts: dict, image_kb: float) -> list[str]:
                 f"{', '.join(f'{x:.2f}' for x in rb)}), " + (clear if len(ra) > 1 else "one run each"))
 
     now = med("tracking")
-    comp, asyn = med(COMPOSED), med(ASYNC)
+    comp = med(COMPOSED)
     cb, cb_comp = logged("tracking", "callback"), logged(COMPOSED, "callback")
     loc_node = logged("tracking", "locate")
     pose, pose_comp = med("tracking", "pose"), med(COMPOSED, "pose")

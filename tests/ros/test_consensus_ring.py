@@ -278,7 +278,7 @@ def _view_draws_the_ring(rrd):
             np.testing.assert_allclose(np.array(strip)[:, :2], [where[robots[a]][at], where[robots[b]][at]], atol=1e-6)
 
 
-@pytest.mark.parametrize("in_controller", [True, False], ids=["localizer in the controller", "localizer apart"])
+@pytest.mark.parametrize("in_controller", [True, False], ids=["localizer_in_controller", "localizer_apart"])
 def test_a_lost_robot_in_the_twin_stops_the_followers_that_hear_it(tmp_path, ros_env, in_controller):
     """The line 1 - 2 - 3 in render mode, tb3_3's tag lost for good once the lead robot has driven
     0.3 m (tests/ros/pose_pixels_vision.py): tb3_2 and tb3_3 get zero within the stale limit of

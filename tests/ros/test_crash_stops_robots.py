@@ -71,9 +71,11 @@ def test_kill_9_of_the_controller_stops_every_robot(tmp_path, ros_env, mode):
             proc.send_signal(signal.SIGINT)
             proc.wait(30)
         probe.close()
+    first_zero = {}
     for n in ROBOTS:
         after = [c for c in probe.cmd[n] if c[0] > t_kill]
         assert after and after[-1][1:] == (0.0, 0.0), f"{n}: the last command after the kill is not zero: {after[-3:]}"
+        first_zero[n] = next(c[0] for c in after if c[1:] == (0.0, 0.0)) - t_kill
         # the twin's ground truth came to rest before the twin stopped: its last 0.2 s do not move
         truth = np.array([p for p in probe.truth[n] if p[0] > t_kill])
         assert truth.size, f"{n}: no ground truth after the kill"
@@ -83,7 +85,8 @@ def test_kill_9_of_the_controller_stops_every_robot(tmp_path, ros_env, mode):
     assert proc.returncode == 1, (out, err)
     assert "ERROR: formation_controller died (return code -9, killed by SIGKILL)" in err, err
     assert "formation_controller exited (-9)" in out, out
-    print(f"\n{mode}: bringup exited {time.monotonic() - t_kill:.1f} s after kill -9")
+    print(f"\n{mode}: zero on every cmd_vel {1e3 * max(first_zero.values()):.0f} ms after kill -9; "
+          f"bringup exited {time.monotonic() - t_kill:.1f} s after it")
 
 
 def test_snpd_ros_stop_sends_zeros_of_the_configured_type_alone(tmp_path, ros_env):

@@ -1,6 +1,7 @@
 """The graph with real ROS 2 middleware: separate processes, LOCALHOST discovery, a unique domain per test."""
 
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -51,7 +52,11 @@ def test_twin_holds_formation_and_sigterm_leaves_zero(tmp_path, ros_env):
     cmd = data["cmd"][f]
     assert np.abs(cmd[:-5, 1]).max() > 0.05
     assert cmd[-1, 1] == 0.0 and cmd[-1, 2] == 0.0
-    assert (tmp_path / "formation_controller.log").read_text().count("shutdown: zero velocity sent") == 1
+    log = (tmp_path / "formation_controller.log").read_text()
+    assert log.count("shutdown: zero velocity sent") == 1
+    markers = re.search(r"markers: (\d+) arrays, per array median ([\d.]+) ms, p99 ([\d.]+) ms", log)
+    assert markers and int(markers.group(1)) > 50, "the controller logged no markers' cost"  # 5 Hz over ~24 s
+    print(f"markers: {markers.group(0).split(': ', 1)[1]}")
     # the recording analyses into the figures and summary of `snpd reproduce`
     s = analyze(bag, tmp_path / "analysis")
     for name in ("fig5_errors.png", "fig6_weights.png", "fig7_controls.png", "summary.json", "timeseries.csv"):

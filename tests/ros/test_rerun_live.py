@@ -54,6 +54,34 @@ def test_twin_run_streams_to_a_file_with_the_recordings_entities(tmp_path, ros_e
     assert "batches" in (tmp_path / "logs" / "rerun_bridge.log").read_text()  # its cost, logged at the end
 
 
+def test_a_consensus_run_streams_its_graphs_links(tmp_path, ros_env):
+    """Under consensus the live stream draws the graph's links between the robots (the scene code
+    of the recording's view, fed batch by batch): docs/ros.md's ring of three on the twin."""
+    import doc_blocks as db
+    import yaml
+
+    ring = next(b.text for b in db.blocks(db.ROOT / "docs" / "ros.md") if b.lang == "yaml" and "kind: consensus" in b.text)
+    assert yaml.safe_load(ring)["consensus"] == {"graph": "ring"}
+    (tmp_path / "ring.yaml").write_text(ring)
+    p = subprocess.run(bringup_cmd("--twin", "--config", "ring.yaml", "--duration", 5, "--rerun", "live.rrd",
+                                   "--log-dir", "logs"),
+                       env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    live = _chunks(tmp_path / "live.rrd")
+    root = "/live"  # the run's name without --record: the stream's
+    links = live.get(f"{root}/floor/links")
+    assert links, f"no {root}/floor/links in the stream: {sorted(live)}"
+    labels = [row for b in links for row in b.column("LineStrips3D:labels").to_pylist()]
+    ring_links = ["1, 2 hear each other", "1, 3 hear each other", "2, 3 hear each other", "1 hears 0", "2 hears 0",
+                  "3 hears 0"]
+    assert sum(row == ring_links for row in labels) > 0.8 * len(labels), labels[:3]
+    strips = [row for b in links for row in b.column("LineStrips3D:strips").to_pylist()]
+    ends = np.array([strip for row in strips if len(row) == len(ring_links) for strip in row])
+    assert np.all(np.isfinite(ends)) and np.ptp(ends[:, :, 0]) > 0.3, "the links do not join the robots' places"
+    for name in ("follower_1", "follower_2", "follower_3"):
+        assert live.get(f"{root}/floor/{name}") and live.get(f"{root}/errors/{name}/norm"), name
+
+
 def _listening(port: int) -> list[str]:
     out = []
     for table in ("/proc/net/tcp", "/proc/net/tcp6"):

@@ -50,6 +50,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -123,6 +124,7 @@ class FormationControllerNode(SnpdNode):
         self.create_subscription(cv.String, "/formation", self._on_formation, qos)  # without a formation: to say so
         self.formation_status = self.create_publisher(cv.String, "/formation/status", LATCHED)
         self.ignored = watch_odometry(self, self.followers, r.cmd_vel_type)
+        self.marker_times: list[float] = []  # seconds per array (build, convert, publish): logged at shutdown
         self.markers = FormationMarkers(r.robots, self.leader_of, self.settings.scenario.controller.d,
                                         self.consensus.links if self.consensus else None)
         self.marker_pub = self.create_publisher(cv.MarkerArray, cv.MARKERS_TOPIC, QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE))
@@ -359,6 +361,7 @@ class FormationControllerNode(SnpdNode):
 
     def _publish_markers(self) -> None:
         """The formation as markers, from the newest poses the watchdog does not call stale."""
+        started = time.perf_counter()
         r, now = self.settings.ros, self.now_s()
         poses = {n: (g.pose, g.stamp) for n, g in self.gates.items()
                  if not is_stale(g.stamp, now, r.stale_limit, 1.0 / r.watchdog_rate)}
@@ -373,6 +376,7 @@ class FormationControllerNode(SnpdNode):
             self.warn("markers", f"/formation/markers not published: {exc!r}")
             return
         self.marker_pub.publish(msg)
+        self.marker_times.append(time.perf_counter() - started)
 
     def on_shutdown(self) -> None:
         for _ in range(3):
@@ -380,6 +384,10 @@ class FormationControllerNode(SnpdNode):
                 self._publish_cmd(f, 0.0, 0.0, self.now_s())
             flush_wait(0.02)
         self.get_logger().info("shutdown: zero velocity sent to " + ", ".join(self.followers))
+        if self.marker_times:  # what drawing the formation costs the loop (its callbacks share one thread)
+            a = np.asarray(self.marker_times) * 1e3
+            self.get_logger().info(f"markers: {a.size} arrays, per array median {np.median(a):.2f} ms, "
+                                   f"p99 {np.percentile(a, 99):.2f} ms")
         self.marker_pub.publish(cv.delete_markers_msg())  # after the zeros: those come first
         flush_wait(0.25)
 
