@@ -281,6 +281,11 @@ def _prefix(label: str) -> str:
     return "/" + rr.escape_entity_path_part(label)
 
 
+# a viewer window's panes' width over their height on a 16:9 screen (1600 x 900, less the viewer's
+# top bar and collapsed time panel: 1600 x 760; measured on the web viewer's screenshots)
+VIEWER_ASPECT = 1600 / 760
+
+
 def blueprint(labels: Sequence[str], trails: Sequence[str], bounds: tuple[float, float, float, float],
               cameras: Sequence[str] = ()) -> Any:
     """The floor seen from above on the left; then the camera images of the runs in ``cameras`` (one
@@ -288,9 +293,14 @@ def blueprint(labels: Sequence[str], trails: Sequence[str], bounds: tuple[float,
     ``bounds`` ``(x_min, x_max, y_min, y_max)`` of the robots' paths place the eye over the floor."""
     import rerun.blueprint as rrb
 
-    x0, x1, y0, y1 = bounds
+    pad = 0.2  # the robots' bodies and heading arrows reach past their paths
+    x0, x1, y0, y1 = bounds[0] - pad, bounds[1] + pad, bounds[2] - pad, bounds[3] + pad
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-    height = 1.2 * max(x1 - x0, y1 - y0, 2.0)  # the view from there takes in the paths and 2 m at least
+    shares = [1.0] * (2 if cameras else 1) + [1.2]  # the floor, the cameras' tabs, the plots
+    # the floor pane's width over its height in a viewer filling a 16:9 screen (its bars take some
+    # height): narrower beside a camera, where the paths' width sets how high the eye must be
+    aspect = VIEWER_ASPECT * shares[0] / sum(shares)
+    height = 1.2 * max((x1 - x0) / aspect, y1 - y0, 2.0)  # the view from there takes in the paths and 2 m at least
     from_start = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                       end=rrb.TimeRangeBoundary.cursor_relative())
     floor = rrb.Spatial3DView(
@@ -311,7 +321,7 @@ def blueprint(labels: Sequence[str], trails: Sequence[str], bounds: tuple[float,
                          plot("flags", "saturated, frame valid"), row_shares=[1.0, 1.0, 1.0, 0.6])
     views = [rrb.Spatial2DView(name=f"camera ({x})", origin=f"{_prefix(x)}/camera") for x in cameras]
     middle = [views[0] if len(views) == 1 else rrb.Tabs(*views)] if views else []
-    return rrb.Blueprint(rrb.Horizontal(floor, *middle, plots, column_shares=[1.0] * (1 + len(middle)) + [1.2]),
+    return rrb.Blueprint(rrb.Horizontal(floor, *middle, plots, column_shares=shares),
                          rrb.TimePanel(timeline=TIMELINE, state="collapsed"), collapse_panels=True)
 
 
