@@ -113,8 +113,8 @@ MEASURES = (
 def outputs(text: str) -> dict[str, str]:
     """Each test's printed output in a ``pytest -v -s`` log, by node id (its first appearance: the
     summary's FAILED lines name the test again)."""
-    ids = re.escape
-    marks = [(m.start(), m.group(0)) for m in re.finditer("|".join(ids(t) for t in sorted(TESTS, key=len, reverse=True)), text)]
+    names = "|".join(re.escape(t) for t in sorted(TESTS, key=len, reverse=True))  # a parametrized id before its stem
+    marks = [(m.start(), m.group(0)) for m in re.finditer(names, text)]
     out: dict[str, str] = {}
     for (start, test), (end, _) in zip(marks, marks[1:] + [(len(text), "")]):
         out.setdefault(test, text[start + len(test):end])
@@ -137,6 +137,9 @@ def one_run(env: dict[str, str]) -> dict[str, float]:
     if p.returncode != 0:
         raise RuntimeError(f"the tests failed (exit {p.returncode}):\n{p.stdout[-4000:]}{p.stderr[-2000:]}")
     out = outputs(p.stdout)
+    missing = [t for t in TESTS if t not in out]
+    if missing:  # e.g. skipped for a missing package: no numbers of its own
+        raise ValueError(f"no output of {', '.join(missing)} in the tests' log:\n{p.stdout[-3000:]}")
     return {m.what: value(m, out[m.test]) for m in MEASURES}
 
 
