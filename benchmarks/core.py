@@ -34,7 +34,6 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -256,15 +255,29 @@ def bench_sweep_cli(seeds: int, duration: float, repeats: int) -> tuple[list[dic
     return out
 
 
-def bound_verdict(p: dict[str, float], floor: Callable[[dict[str, float]], float]) -> str:
-    """What the CPU-time bound says of the 1.5x target, in the numbers of repeat ``p``."""
-    beside = p["cpu own"] + p["cpu figures"] - p["kernel cpu"]
-    allowed = 3 * p["kernel"] - p["kernel cpu"]
-    if floor(p) <= 1.5:
-        return (f"The bound ({floor(p):.2f}) is within the target of 1.5: what is left is overlap, the parts that wait on "
+CORES = os.cpu_count() or 1
+TARGET = 1.5  # the sweep command's wall time over its simulation's
+
+
+def cpu_bound(p: dict[str, float]) -> float:
+    """The least wall time of a sweep command's repeat ``p`` (all its processes' CPU time on every
+    core of the machine at once), in its kernel's wall times."""
+    return (p["cpu own"] + p["cpu figures"]) / CORES / p["kernel"]
+
+
+def allowed_beside(p: dict[str, float]) -> float:
+    """The CPU time beside the kernel that the target allows repeat ``p`` (on every core)."""
+    return TARGET * CORES * p["kernel"] - p["kernel cpu"]
+
+
+def bound_verdict(p: dict[str, float]) -> str:
+    """What the CPU-time bound says of the target, in the numbers of repeat ``p``."""
+    beside, allowed, bound = p["cpu own"] + p["cpu figures"] - p["kernel cpu"], allowed_beside(p), cpu_bound(p)
+    if bound <= TARGET:
+        return (f"The bound ({bound:.2f}) is within the target of {TARGET:g}: what is left is overlap, the parts that wait on "
                 "each other (imports before the runs, the figures after them).")
-    return (f"The target of 1.5 is below this bound ({floor(p):.2f}): no overlap of the command's parts reaches it on "
-            f"{os.cpu_count()} cores. It needs the CPU time beside the kernel cut from {beside:.2f} s to at most "
+    return (f"The target of {TARGET:g} is below this bound ({bound:.2f}): no overlap of the command's parts reaches it on "
+            f"{CORES} cores. It needs the CPU time beside the kernel cut from {beside:.2f} s to at most "
             f"{allowed:.2f} s ({100 * (1 - allowed / beside):.0f} % less) and then perfectly overlapped, though the "
             "imports come before the runs and the figures after them.")
 
@@ -323,10 +336,7 @@ def main() -> None:
     # against the kernel alone: the work beside it in the command's thread slows it somewhat
     alone = [p["wall"] / s["kernel"] for p, s in zip(phases, serial)]
 
-    def floor(p: dict[str, float]) -> float:  # all its CPU time on 2 cores, in kernel wall times
-        return (p["cpu own"] + p["cpu figures"]) / 2 / p["kernel"]
-
-    floor_of = min(serial, key=floor)
+    floor_of = min(serial, key=cpu_bound)
     print(f"snpd sweep of {n_sweep} runs x 50 s: " + ", ".join(f"{w:.1f} s wall, {k:.1f} s kernel" for w, k in cli), flush=True)
     prof_B, prof_s = (1000, 5.0) if q else (10_000, 50.0)
     prof = profile_compiled(prof_B, prof_s)
@@ -414,15 +424,16 @@ def main() -> None:
         "|---|---|",
         f"| wall time of the command | {cli[cli_best][0]:.1f} s |",
         f"| its simulation time (compiled kernel) | {cli[cli_best][1]:.1f} s |",
-        f"| ratio (target ≤ 1.5) | {ratios[cli_best]:.2f} (median {float(np.median(ratios)):.2f}) |",
+        f"| ratio (target ≤ {TARGET:g}) | {ratios[cli_best]:.2f} (median {float(np.median(ratios)):.2f}) |",
         f"| the same command with its chunks run one after another in its thread (alternating repeats): wall, kernel "
         f"| {min(p['wall'] for p in serial):.1f} s, {min(p['kernel'] for p in serial):.1f} s |",
         f"| ratio of the wall time to that kernel alone (each repeat to the one after it) | {min(alone):.2f} "
         f"(median {float(np.median(alone)):.2f}) |",
         "",
         "What the command's processes spend in CPU time, in the repeats with the chunks one after another (there",
-        "the process's CPU time during the kernel's calls is the kernel's own). Two cores give at most two CPU",
-        "seconds a second, so the whole command's CPU time halved is the least wall time any overlap of its",
+        "the process's CPU time during the kernel's calls is the kernel's own). The machine's "
+        f"{CORES} cores give at most {CORES} CPU",
+        f"seconds a second, so the whole command's CPU time over {CORES} is the least wall time any overlap of its",
         "parts could reach:",
         "",
         "| CPU time of the sweep command (best repeat by that bound; the range over the repeats) | s |",
@@ -434,12 +445,13 @@ def main() -> None:
         f"({min(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}-{max(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}) |",
         f"| the figures' processes (matplotlib's import and warm-up, five figures) | {floor_of['cpu figures']:.2f} "
         f"({min(p['cpu figures'] for p in serial):.2f}-{max(p['cpu figures'] for p in serial):.2f}) |",
-        f"| all of it, halved: the least wall time on 2 cores | {floor(floor_of) * floor_of['kernel']:.2f} |",
-        f"| that least wall time ÷ the kernel's wall time | {floor(floor_of):.2f} (median {float(np.median([floor(p) for p in serial])):.2f}) |",
-        f"| CPU time beside the kernel that a ratio of 1.5 allows (3 × the kernel's wall − its CPU) | "
-        f"{3 * floor_of['kernel'] - floor_of['kernel cpu']:.2f} |",
+        f"| all of it over {CORES} cores: the least wall time | {cpu_bound(floor_of) * floor_of['kernel']:.2f} |",
+        f"| that least wall time ÷ the kernel's wall time | {cpu_bound(floor_of):.2f} "
+        f"(median {float(np.median([cpu_bound(p) for p in serial])):.2f}) |",
+        f"| CPU time beside the kernel that a ratio of {TARGET:g} allows ({TARGET:g} × {CORES} × the kernel's wall − its CPU) | "
+        f"{allowed_beside(floor_of):.2f} |",
         "",
-        bound_verdict(floor_of, floor),
+        bound_verdict(floor_of),
         "",
         f"Where that command's time goes, phase by phase (timed inside each repeat's process; the best repeat, "
         f"and the least and most over the {len(cli)} repeats). The chunks of runs are simulated one after "

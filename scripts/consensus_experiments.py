@@ -183,14 +183,18 @@ def run_numbers(series: dict[str, np.ndarray], members: Sequence[Any], full: boo
     return out
 
 
+def laplacian(A: np.ndarray) -> np.ndarray:
+    """The graph Laplacian ``L = diag(A 1) - A`` of adjacency ``A``."""
+    return np.diag(A.sum(axis=1)) - A
+
+
 def laplacian_modes(s: Any) -> tuple[np.ndarray, np.ndarray]:
-    """The graph Laplacian ``L = diag(A 1) - A`` of scenario ``s``'s consensus graph (an undirected
+    """The graph Laplacian (:func:`laplacian`) of scenario ``s``'s consensus graph (an undirected
     preset: symmetric): its eigenvalues ``(N,)`` ascending and orthonormal eigenvectors ``(N, N)``
     (columns)."""
     from snpd.experiments.build import graph_of
 
-    A = graph_of(s).adjacency
-    return np.linalg.eigh(np.diag(A.sum(axis=1)) - A)
+    return np.linalg.eigh(laplacian(graph_of(s).adjacency))
 
 
 def mode_numbers(series: dict[str, np.ndarray], b: int, s: Any) -> dict[str, Any]:
@@ -697,7 +701,7 @@ def mode_gain(preset: str, n: int, normalize: bool, theta: float) -> tuple[np.nd
     own = np.diag(A.sum(axis=1) + 1.0)
     scale = np.linalg.inv(own) if normalize else np.eye(n)
     gain, vec = np.linalg.eig(scale @ (own - A * np.exp(-1j * theta)))
-    lam, lvec = np.linalg.eigh(np.diag(A.sum(axis=1)) - A)
+    lam, lvec = np.linalg.eigh(laplacian(A))
     nearest = np.argmax(np.abs(lvec.T @ vec), axis=0)
     return gain, lam[nearest]
 

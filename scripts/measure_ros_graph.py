@@ -35,7 +35,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -51,18 +51,14 @@ TESTS = (MODEL, EDGES, RENDER, f"{LOST}[localizer_in_controller]", f"{LOST}[loca
 
 
 class Measure(NamedTuple):
-    """One number a test prints: in test ``test``'s output, group ``group`` of ``pattern``."""
+    """One number a test prints: in test ``test``'s output, group ``group`` of ``pattern`` (a word: that
+    key of the dict of seconds the first group holds, in ms)."""
 
     test: str
     what: str
     pattern: str
     group: int | str = 1
     unit: str = ""
-
-
-def _latency(key: str) -> Callable[[re.Match], float]:
-    """A key of the latency dict test_graph.py prints (seconds), in ms."""
-    return lambda m: 1e3 * ast.literal_eval(m.group(1))[key]
 
 
 MEASURES = (
@@ -125,8 +121,8 @@ def value(m: Measure, out: str) -> float:
     found = re.search(m.pattern, out, re.MULTILINE)
     if found is None:
         raise ValueError(f"{m.test}: no line matches {m.pattern!r} in its output:\n{out[-2000:]}")
-    if isinstance(m.group, str):
-        return _latency(m.group)(found)
+    if isinstance(m.group, str):  # a key of the latency dict test_graph.py prints (seconds), in ms
+        return 1e3 * ast.literal_eval(found.group(1))[m.group]
     return float(found.group(m.group))
 
 

@@ -30,9 +30,10 @@ from typing import Any, Callable, NamedTuple, Sequence
 import numpy as np
 
 from snpd.errors import ParameterError
-from snpd.experiments.build import build_run, formation_of, run_scenario
+from snpd.experiments.build import Run, build_run, formation_of, run_scenario
 from snpd.experiments.metrics import follower_metrics_many, run_summaries, summarize
 from snpd.experiments.scenario import Scenario
+from snpd.sim.loop import ControlInputs
 
 log = logging.getLogger(__name__)
 
@@ -155,8 +156,9 @@ def simulate_group(scenarios: Sequence[Scenario], record: str = "metrics", engin
 
 
 def _simulate(scenarios: Sequence[Scenario], record: str, engine: str,
-              base_dir: str | Path | None = None) -> dict[str, np.ndarray]:
-    """One group on a resolved engine ("compiled" or "numpy"); each run's SNPD has its own parameters."""
+              base_dir: str | Path | None = None, key: str | None = None) -> dict[str, np.ndarray]:
+    """One group on a resolved engine ("compiled" or "numpy"); each run's SNPD has its own parameters.
+    ``key``: the group's :func:`group_key`, if known."""
     run = build_run(scenarios, base_dir)
     if engine == "compiled":
         unsupported = _not_compiled(record, scenarios[0])
@@ -165,27 +167,27 @@ def _simulate(scenarios: Sequence[Scenario], record: str, engine: str,
                       "(the same results, several times slower)")
             engine = "numpy"
     if engine == "compiled":
-        return run.simulate(record, engine, inputs=_group_inputs(scenarios[0], base_dir, run))
+        return run.simulate(record, engine, inputs=_group_inputs(scenarios[0], base_dir, run, key))
     return run.simulate(record, engine)
 
 
 # the last group's per-step inputs (_group_inputs)
-_INPUTS: dict[tuple[str, str], Any] = {}
+_INPUTS: dict[tuple[str, str], ControlInputs] = {}
 
 
-def _group_inputs(s: Scenario, base_dir: str | Path | None, run: Any) -> Any:
+def _group_inputs(s: Scenario, base_dir: str | Path | None, run: Run, key: str | None = None) -> ControlInputs:
     """``run.inputs()`` of a group's runs (path, references and slip are the group's: group_key),
     made once for the chunks of one group: 5 ms a chunk, a tenth of a second of a sweep of 10,000
     runs of 50 s (measured). The last group's alone are kept: a sweep's chunks come group by group.
     A recorded path is read anew for each chunk (its file may have changed since)."""
     if getattr(s.path, "kind", None) == "csv":
         return run.inputs()
-    key = (group_key(s), str(base_dir))
-    inputs = _INPUTS.get(key)
+    at = (group_key(s) if key is None else key, str(base_dir))
+    inputs = _INPUTS.get(at)
     if inputs is None:
         inputs = run.inputs()
         _INPUTS.clear()
-        _INPUTS[key] = inputs
+        _INPUTS[at] = inputs
     return inputs
 
 
@@ -263,11 +265,11 @@ def simulate_batch(scenarios: Sequence[Scenario], max_batch: int = 10_000, engin
     # one decision for all the work, so that "auto" does not switch engines between groups
     engine = choose_engine(engine, [scenarios[i] for idx in groups.values() for i in idx])
     pieces = []
-    for idx in groups.values():
+    for key, idx in groups.items():
         for start in range(0, len(idx), max_batch):
             chunk = idx[start:start + max_batch]
             members = [scenarios[i] for i in chunk]
-            pieces.append((chunk, _simulate(members, "metrics", engine, base_dir), members, engine))
+            pieces.append((chunk, _simulate(members, "metrics", engine, base_dir, key), members, engine))
     return Simulated(results, pieces)
 
 

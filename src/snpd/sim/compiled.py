@@ -348,9 +348,7 @@ def _hear_late(b, k, m, key, gap, net, heard, flight_t, flight_gap, flight_kept,
     in flight are a ring of ``net.size`` from ``head``, ``count`` of them; returns the new head and count."""
     t, n, size = net.t[k], gap.shape[0], net.size
     if m == 0:  # before anything arrives a link holds the sender's first gap (as if sent before the start)
-        for i in range(n):
-            for j in range(n):
-                heard[i, j, 0], heard[i, j, 1] = gap[j, 0], gap[j, 1]
+        _hear(gap, heard)
     s = head + count
     if s >= size:
         s -= size
