@@ -34,6 +34,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -270,16 +271,18 @@ def allowed_beside(p: dict[str, float]) -> float:
     return TARGET * CORES * p["kernel"] - p["kernel cpu"]
 
 
-def bound_verdict(p: dict[str, float]) -> str:
-    """What the CPU-time bound says of the target, in the numbers of repeat ``p``."""
-    beside, allowed, bound = p["cpu own"] + p["cpu figures"] - p["kernel cpu"], allowed_beside(p), cpu_bound(p)
+def bound_verdict(repeats: Sequence[dict[str, float]], p: dict[str, float]) -> str:
+    """What the CPU-time bound says of the target: by its median over ``repeats`` (a disturbed
+    repeat's slow kernel lowers its own bound), in the numbers of the least disturbed repeat ``p``."""
+    bound = float(np.median([cpu_bound(r) for r in repeats]))
     if bound <= TARGET:
-        return (f"The bound ({bound:.2f}) is within the target of {TARGET:g}: what is left is overlap, the parts that wait on "
-                "each other (imports before the runs, the figures after them).")
-    return (f"The target of {TARGET:g} is below this bound ({bound:.2f}): no overlap of the command's parts reaches it on "
-            f"{CORES} cores. It needs the CPU time beside the kernel cut from {beside:.2f} s to at most "
-            f"{allowed:.2f} s ({100 * (1 - allowed / beside):.0f} % less) and then perfectly overlapped, though the "
-            "imports come before the runs and the figures after them.")
+        return (f"The bound (median {bound:.2f}) is within the target of {TARGET:g}: what is left is overlap, the parts "
+                "that wait on each other (imports before the runs, the figures after them).")
+    beside, allowed = p["cpu own"] + p["cpu figures"] - p["kernel cpu"], allowed_beside(p)
+    return (f"The target of {TARGET:g} is below this bound (median {bound:.2f}): no overlap of the command's parts reaches "
+            f"it on {CORES} cores. In the least disturbed repeat it needs the CPU time beside the kernel cut from "
+            f"{beside:.2f} s to at most {allowed:.2f} s ({100 * (1 - allowed / beside):.0f} % less) and then perfectly "
+            "overlapped, though the imports come before the runs and the figures after them.")
 
 
 def profile_compiled(B: int, duration: float, top: int = 10) -> list[tuple[str, float]]:
@@ -336,7 +339,7 @@ def main() -> None:
     # against the kernel alone: the work beside it in the command's thread slows it somewhat
     alone = [p["wall"] / s["kernel"] for p, s in zip(phases, serial)]
 
-    floor_of = min(serial, key=cpu_bound)
+    floor_of = min(serial, key=lambda p: p["kernel"])  # the least disturbed repeat: its kernel the fastest
     print(f"snpd sweep of {n_sweep} runs x 50 s: " + ", ".join(f"{w:.1f} s wall, {k:.1f} s kernel" for w, k in cli), flush=True)
     prof_B, prof_s = (1000, 5.0) if q else (10_000, 50.0)
     prof = profile_compiled(prof_B, prof_s)
@@ -436,7 +439,7 @@ def main() -> None:
         f"seconds a second, so the whole command's CPU time over {CORES} is the least wall time any overlap of its",
         "parts could reach:",
         "",
-        "| CPU time of the sweep command (best repeat by that bound; the range over the repeats) | s |",
+        "| CPU time of the sweep command (the repeat whose kernel ran fastest, the least disturbed; the range over the repeats) | s |",
         "|---|---|",
         f"| the kernel (on both cores; its wall time {floor_of['kernel']:.2f} s) | {floor_of['kernel cpu']:.2f} "
         f"({min(p['kernel cpu'] for p in serial):.2f}-{max(p['kernel cpu'] for p in serial):.2f}) |",
@@ -447,11 +450,12 @@ def main() -> None:
         f"({min(p['cpu figures'] for p in serial):.2f}-{max(p['cpu figures'] for p in serial):.2f}) |",
         f"| all of it over {CORES} cores: the least wall time | {cpu_bound(floor_of) * floor_of['kernel']:.2f} |",
         f"| that least wall time ÷ the kernel's wall time | {cpu_bound(floor_of):.2f} "
-        f"(median {float(np.median([cpu_bound(p) for p in serial])):.2f}) |",
+        f"(median {float(np.median([cpu_bound(p) for p in serial])):.2f}, range {min(cpu_bound(p) for p in serial):.2f}-"
+        f"{max(cpu_bound(p) for p in serial):.2f}) |",
         f"| CPU time beside the kernel that a ratio of {TARGET:g} allows ({TARGET:g} × {CORES} × the kernel's wall − its CPU) | "
         f"{allowed_beside(floor_of):.2f} |",
         "",
-        bound_verdict(floor_of),
+        bound_verdict(serial, floor_of),
         "",
         f"Where that command's time goes, phase by phase (timed inside each repeat's process; the best repeat, "
         f"and the least and most over the {len(cli)} repeats). The chunks of runs are simulated one after "
