@@ -151,7 +151,7 @@ def bench_firmware(B: int, duration: float, repeats: int) -> dict[str, float]:
 
 
 def bench_compile() -> tuple[float, float]:
-    """Seconds to compile the kernels into an empty cache, and to load them in a new process."""
+    """Seconds to compile the kernels into an empty cache, and to load them in a new process (median of 3)."""
     code = ("import time; t0 = time.perf_counter(); from dataclasses import replace; "
             "from snpd.experiments.config import scenario_from_dict; from snpd.experiments.batch import simulate_group; "
             "simulate_group([replace(scenario_from_dict({'duration': 1.0}), seed=i) for i in range(2)], engine='compiled'); "
@@ -159,7 +159,8 @@ def bench_compile() -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as d:
         env = {**os.environ, "SNPD_CACHE_DIR": d, "PYTHONPATH": str(ROOT / "src")}
         cold = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout)
-        warm = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout)
+        warm = float(np.median([float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                                     check=True).stdout) for _ in range(3)]))
     return cold, warm
 
 
@@ -194,9 +195,11 @@ def timed(owner, name, phase):
         try:
             return fn(*args, **kwargs)
         finally:
-            spent[phase] = spent.get(phase, 0.0) + time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            spent[phase] = spent.get(phase, 0.0) + wall
             # the process's CPU time meanwhile: the kernel's own where nothing runs beside it (serial)
-            spent[phase + ' cpu'] = spent.get(phase + ' cpu', 0.0) + time.process_time() - c0
+            spent[phase + ' cpu'] = spent.get(phase + ' cpu', 0.0) + cpu
+            spent[phase + ' to'] = time.perf_counter() - started  # the end of its last call
     setattr(owner, name, wrapper)
 for owner, name, phase in ((compiled, '_kernel', 'kernel'), (compiled, 'simulate_compiled', 'simulation'),
                            (batch, 'build_run', 'build'), (batch, 'summaries_of', 'metrics'), (sweep, 'finish_chunk', 'finish'),
@@ -283,6 +286,38 @@ def bound_verdict(repeats: Sequence[dict[str, float]], p: dict[str, float]) -> s
             f"it on {CORES} cores. In the least disturbed repeat it needs the CPU time beside the kernel cut from "
             f"{beside:.2f} s to at most {allowed:.2f} s ({100 * (1 - allowed / beside):.0f} % less) and then perfectly "
             "overlapped, though the imports come before the runs and the figures after them.")
+
+
+def before_kernel(p: dict[str, float]) -> float:
+    """Repeat ``p``'s wall time before its kernel's first call: nothing of the simulation can run yet."""
+    return p["wall"] - p["script"] + p["kernel from"]
+
+
+def after_kernel(p: dict[str, float]) -> float:
+    """Repeat ``p``'s wall time after its kernel's last call: what needs every run's results."""
+    return p["script"] - p["kernel to"]
+
+
+def imports_wall(p: dict[str, float]) -> float:
+    """Repeat ``p``'s interpreter, imports and sweep file (the first of :data:`PHASES`)."""
+    return p["wall"] - p["script"] + p["expand from"]
+
+
+def ends_verdict(repeats: Sequence[dict[str, float]], loading: float) -> str:
+    """What the parts before and after the kernel leave of the target, by their medians over
+    ``repeats``; ``loading``: a new interpreter's seconds to import snpd and load its kernels."""
+    kernel = float(np.median([r["kernel"] for r in repeats]))
+    ends = float(np.median([(before_kernel(r) + after_kernel(r)) / r["kernel"] for r in repeats]))
+    fixed = (loading + float(np.median([r["expand"] + r["figures"] for r in repeats]))) / kernel
+    left = TARGET - 1
+    said = (f"Before and after the kernel the command takes {ends:.2f}× its wall time (median); the target leaves "
+            f"{left:g}×. Loading the compiled engine in a new interpreter, checking every run before any starts, "
+            f"and drawing the figures alone take {fixed:.2f}× (medians)")
+    if fixed < left:
+        return (said + f", so the rest ({left - fixed:.2f}× the kernel, {(left - fixed) * kernel:.2f} s) would have to hold "
+                "the command's other imports, the first chunk's set-up, the last chunk's metrics and the tables; "
+                "and the CPU bound above still has to be met.")
+    return said + f": whatever the rest of the command does, it cannot reach {TARGET:g} on this machine."
 
 
 def profile_compiled(B: int, duration: float, top: int = 10) -> list[tuple[str, float]]:
@@ -407,7 +442,7 @@ def main() -> None:
         "| one-time cost of the compiled engine | |",
         "|---|---|",
         f"| compiling its kernels (empty cache, in a new process, incl. imports) | {cold:.1f} s |",
-        f"| loading them from the cache (`~/.cache/snpd`, new process, incl. imports) | {warm:.2f} s |",
+        f"| loading them from the cache (`~/.cache/snpd`, new process, incl. imports; median of 3) | {warm:.2f} s |",
         "",
         f"| sweep of {n_sweep:,} runs × 50 s, end to end (`run_sweep`: runs, metrics, results.csv) | |",
         "|---|---|",
@@ -456,6 +491,32 @@ def main() -> None:
         f"{allowed_beside(floor_of):.2f} |",
         "",
         bound_verdict(serial, floor_of),
+        "",
+        "What cannot overlap the simulation, in the same repeats: before the kernel's first call the runs "
+        "cannot start, and after its last the tables and figures need every run's results. The target "
+        f"leaves them {TARGET - 1:g} × the kernel's wall time together. The compiled engine has to be loaded and "
+        "every run checked (invalid input is refused before anything runs) before the first call, and the "
+        "figures drawn after the last:",
+        "",
+        "| before and after the simulation (the least disturbed repeat; the range over the repeats) | s |",
+        "|---|---|",
+        "| before the kernel's first call (interpreter, imports, sweep file, expansion, the first chunk's set-up) "
+        f"| {before_kernel(floor_of):.2f} ({min(map(before_kernel, serial)):.2f}-{max(map(before_kernel, serial)):.2f}) |",
+        f"| of it the interpreter, imports and sweep file | {imports_wall(floor_of):.2f} "
+        f"({min(map(imports_wall, serial)):.2f}-{max(map(imports_wall, serial)):.2f}) |",
+        f"| of it checking every run (expansion) | {floor_of['expand']:.2f} "
+        f"({min(p['expand'] for p in serial):.2f}-{max(p['expand'] for p in serial):.2f}) |",
+        f"| a new interpreter importing snpd and loading its kernels from the cache (above) | {warm:.2f} |",
+        "| after the kernel's last call (the last chunk's metrics and rows, the tables, the figures) "
+        f"| {after_kernel(floor_of):.2f} ({min(map(after_kernel, serial)):.2f}-{max(map(after_kernel, serial)):.2f}) |",
+        f"| of it waiting for the figures (drawn on both cores) | {floor_of['figures']:.2f} "
+        f"({min(p['figures'] for p in serial):.2f}-{max(p['figures'] for p in serial):.2f}) |",
+        f"| before and after together ÷ the kernel's wall time | "
+        f"{(before_kernel(floor_of) + after_kernel(floor_of)) / floor_of['kernel']:.2f} |",
+        f"| that loading, the expansion and the figures ÷ the kernel's wall time | "
+        f"{(warm + floor_of['expand'] + floor_of['figures']) / floor_of['kernel']:.2f} |",
+        "",
+        ends_verdict(serial, warm),
         "",
         f"Where that command's time goes, phase by phase (timed inside each repeat's process; the best repeat, "
         f"and the least and most over the {len(cli)} repeats). The chunks of runs are simulated one after "
