@@ -37,20 +37,23 @@ def test_the_ends_verdict_says_impossible_when_the_fixed_parts_exceed_what_the_t
     # loading 0.6 + expansion 0.1 + figures 0.3 = 1.0 s against 0.5 x 2.0 s: not below
     text = core.ends_verdict([repeat(), repeat()], loading=0.6)
     assert "0.60×" in text  # (0.7 + 0.5) / 2.0, before and after together
-    assert "0.50×" in text and "cannot reach 1.5" in text
+    assert "0.50× (medians): as much as the target leaves" in text
+    assert "0.10× the kernel) would have to take no time" in text  # 0.60 - 0.50
 
 
 def test_the_ends_verdict_says_what_is_left_when_the_fixed_parts_fit(core):
     text = core.ends_verdict([repeat(figures=0.1), repeat(figures=0.1)], loading=0.5)
     # (0.5 + 0.1 + 0.1) / 2.0 = 0.35x: 0.15x, 0.30 s left for the rest
     assert "0.35×" in text and "0.15× the kernel, 0.30 s" in text
-    assert "cannot" not in text
+    assert "no time" not in text
 
 
 def test_the_ends_verdict_takes_medians_not_the_best_repeat(core):
     fast = repeat(figures=0.05)  # one undisturbed repeat does not decide it
     text = core.ends_verdict([fast, repeat(), repeat()], loading=0.6)
-    assert "0.50×" in text and "cannot reach" in text
+    assert "0.50× (medians): as much as the target leaves" in text
+    more = core.ends_verdict([repeat(), repeat()], loading=0.8)  # (0.8 + 0.1 + 0.3) / 2.0
+    assert "0.60× (medians): more than the target leaves" in more
 
 
 def test_the_cpu_bound_counts_every_process_over_the_cores(core, monkeypatch):
