@@ -311,6 +311,7 @@ def test_a_signal_ends_the_pipelined_sweep_with_whole_chunks(tmp_path, sig, code
 
 
 def test_a_seeds_key_is_its_fresh_generators_first_key():
+    from snpd.errors import ParameterError
     from snpd.sim.measurement import BatchNoisyPoses, MeasurementParams
     from snpd.sim.noise import key_from, seed_key
 
@@ -320,9 +321,14 @@ def test_a_seeds_key_is_its_fresh_generators_first_key():
         assert seed_key(seed) == seed_key(seed)  # remembered, the same number again
     assert len({int(seed_key(s)) for s in seeds}) == len(seeds)
     params = [MeasurementParams()] * len(seeds)
-    by_seed = BatchNoisyPoses(params, seeds)
+    by_seed = BatchNoisyPoses(params, seeds=seeds)
     by_rng = BatchNoisyPoses(params, [np.random.default_rng(s) for s in seeds])
     assert by_seed.keys.tolist() == by_rng.keys.tolist()
+    for wrong in ({}, {"rngs": [np.random.default_rng(0)] * 5, "seeds": seeds}):  # neither, both
+        with pytest.raises(ParameterError, match="rngs/seeds"):
+            BatchNoisyPoses(params, **wrong)
+    with pytest.raises(ParameterError, match="seeds.*need one per run \\(5 runs\\)"):
+        BatchNoisyPoses(params, seeds=seeds[:2])
 
 
 def test_a_groups_chunks_share_their_inputs_and_another_group_gets_its_own(tmp_path):

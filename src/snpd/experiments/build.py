@@ -298,7 +298,7 @@ def build_run(scenarios: Scenario | Sequence[Scenario], base_dir: str | Path | N
     elif s0.camera_kind != "model":
         raise ParameterError("camera_kind", s0.camera_kind, "lockstep batches need the model camera")
     else:
-        camera = BatchNoisyPoses([s.camera for s in group], [s.seed for s in group])  # each default_rng(seed)'s key
+        camera = BatchNoisyPoses([s.camera for s in group], seeds=[s.seed for s in group])
     if callable(neurons):
         neurons = neurons()
     if neurons is None and not single:

@@ -131,15 +131,19 @@ class BatchNoisyPoses:
 
     measures = "truth"  # the loop hands it the true poses at exposure
 
-    def __init__(self, params: Sequence[MeasurementParams], rngs: Sequence[np.random.Generator | int]) -> None:
-        # a run's generator, or its seed: the key of numpy.random.default_rng(seed) (noise.seed_key)
-        if len(params) != len(rngs) or not params:
-            raise ParameterError("rngs", len(rngs), f"need one generator or seed per run ({len(params)} runs)")
+    def __init__(self, params: Sequence[MeasurementParams], rngs: Sequence[np.random.Generator] | None = None, *,
+                 seeds: Sequence[int] | None = None) -> None:
+        # each run's generator, or its seed (the key numpy.random.default_rng(seed) would give, noise.seed_key)
+        if (rngs is None) == (seeds is None):
+            raise ParameterError("rngs/seeds", None, "give exactly one: a generator per run, or a seed per run")
+        name, given = ("rngs", rngs) if rngs is not None else ("seeds", seeds)
+        if len(params) != len(given) or not params:
+            raise ParameterError(name, len(given), f"need one per run ({len(params)} runs)")
         self.params = list(params)
         self.latency = np.array([p.latency_frames for p in params], dtype=np.int64)
         self.jitter = np.array([p.latency_jitter_frames for p in params], dtype=np.int64)
         self.drop_probability = np.array([p.drop_probability for p in params], dtype=float)
-        self.keys = np.array([key_from(g) if isinstance(g, np.random.Generator) else seed_key(g) for g in rngs],
+        self.keys = np.array([key_from(g) for g in rngs] if rngs is not None else [seed_key(s) for s in seeds],
                              dtype=np.uint64)
         self._size = int((self.latency + self.jitter).max()) + 1  # the frames that may still arrive
         self.delivered = np.full(len(params), -1, dtype=np.int64)
