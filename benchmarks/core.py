@@ -317,8 +317,8 @@ def ends_verdict(repeats: Sequence[dict[str, float]], loading: float) -> str:
         return (said + f", so the rest ({left - fixed:.2f}× the kernel, {(left - fixed) * kernel:.2f} s) would have to hold "
                 "the command's other imports, the first chunk's set-up, the last chunk's metrics and the tables; "
                 "and the CPU bound above still has to be met.")
-    return (said + f": {'more than' if fixed > left else 'as much as'} the target leaves. The rest of the command before and after the kernel (the other "
-            f"imports, the first chunk's set-up, the last chunk's metrics, the tables; {max(ends - fixed, 0.0):.2f}× the "
+    return (said + f": {'more than' if fixed > left else 'as much as'} the target leaves. The rest of the command "
+            f"before and after the kernel (the other imports, the first chunk's set-up, the last chunk's metrics, the tables; {max(ends - fixed, 0.0):.2f}× the "
             "kernel) would have to take no time at all, and the CPU bound above still be met.")
 
 
