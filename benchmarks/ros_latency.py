@@ -318,11 +318,15 @@ def measure_graph(probe: Probe, env, work: Path, label: str, frames: int, vision
            if detections else None)
     try:
         probe.reset()
-        probe.play(0, until=lambda: len(probe.cmd) > 0 or any(p.poll() is not None for p in procs.values()))
+        # the localizer draws an annotated image only once it sees a subscriber (discovery can take
+        # longer than a short run): watched means an image has arrived before the timed frames
+        probe.play(0, until=lambda: (len(probe.cmd) > 0 and (sub is None or len(got) > 0))
+                   or any(p.poll() is not None for p in procs.values()))
         if any(p.poll() is not None for p in procs.values()):
             raise RuntimeError(f"{label}: a node exited; logs in {logs}")
         probe.play(int(RATE))  # 1 s more: tracks settled, every connection up
         probe.reset()
+        got.clear()  # the annotated images of the timed frames alone
         probe.play(frames)
         time.sleep(0.5)  # the last answers
     finally:

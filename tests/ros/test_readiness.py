@@ -101,10 +101,16 @@ def _leftovers(tmp):
     return sorted(p.name for p in tmp.glob("snpd_bringup_*"))
 
 
+def _logged_at(log, text: str) -> float:
+    """The time (the ROS clock, s) of the first line of a node's log that holds ``text``."""
+    line = next(ln for ln in log.read_text().splitlines() if text in ln)
+    return float(line.split("] [", 2)[1])  # "[INFO] [1797478448.572022949] [node]: ..."
+
+
 def test_bringup_leader_starts_after_controller_and_recorder(tmp_path, ros_env):
-    """A twin run with recording: in the bag the leader's first non-zero command comes after the
-    controller's first control step and after the poses and zeros the recorder was subscribed to;
-    the run ends normally and leaves no working folder."""
+    """A twin run with recording: the leader's first non-zero command comes after the controller's
+    first control step (its log line's time) and, in the bag, after the poses and zeros the recorder
+    was subscribed to; the run ends normally and leaves no working folder."""
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     cfg = tmp_path / "in.yaml"
@@ -117,11 +123,12 @@ def test_bringup_leader_starts_after_controller_and_recorder(tmp_path, ros_env):
     # by the messages' own times (the leader's TwistStamped stamp, the state's step time "t"), not by
     # when the recorder received them: two topics can arrive in either order
     lead = [(cv.stamp_to_sec(m.header.stamp), *cv.twist_from_msg(m)) for _, m in bag_messages(bag, "/tb3_0/cmd_vel")]
-    state = [(m.data[cv.STATE_FIELDS.index("t")], m.data[cv.STATE_FIELDS.index("valid")])
-             for _, m in bag_messages(bag, "/tb3_1/formation_state")]
     t_move = next(t for t, v, w in lead if v != 0.0 or w != 0.0)
-    t_step = next(t for t, valid in state if valid == 1.0)
+    # the controller's first step by its log, not the bag: the recorder may have subscribed to its
+    # state after that step (the leader waits for both, so the bag's first state can come later)
+    t_step = _logged_at(logs / "formation_controller.log", "first control step for tb3_1")
     assert t_step < t_move, (t_step, t_move)
+    assert any(m.data[cv.STATE_FIELDS.index("valid")] == 1.0 for _, m in bag_messages(bag, "/tb3_1/formation_state"))
     assert any(t < t_move for t, _, _ in lead), "the recorder did not see the leader's zeros before the start"
     assert any(cv.pose_from_msg(m)[1] < t_move for _, m in bag_messages(bag, "/tb3_1/pose"))
     text = (logs / "leader_driver.log").read_text()
