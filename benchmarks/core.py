@@ -34,7 +34,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -218,12 +218,27 @@ finally:
     print("phases=" + json.dumps(spent), file=sys.stderr)
 """
 
+def before_kernel(p: dict[str, float]) -> float:
+    """Repeat ``p``'s wall time before its kernel's first call: nothing of the simulation can run yet."""
+    return p["wall"] - p["script"] + p["kernel from"]
+
+
+def after_kernel(p: dict[str, float]) -> float:
+    """Repeat ``p``'s wall time after its kernel's last call: what needs every run's results."""
+    return p["script"] - p["kernel to"]
+
+
+def imports_wall(p: dict[str, float]) -> float:
+    """Repeat ``p``'s interpreter, imports and sweep file (the first of :data:`PHASES`)."""
+    return p["wall"] - p["script"] + p["expand from"]
+
+
 # what each phase of the sweep command is, from the timers above (seconds; "wall" the parent's). The
 # chunks run in a thread of their own (set-up, then kernel), one after another, while the command's
 # thread computes the chunk before's metrics and writes its rows: the phases below add up to the wall
 # time; OVERLAPPED is the command's thread's work during the simulation, not in the sum
 PHASES = (
-    ("interpreter, imports and the sweep file", lambda p: p["wall"] - p["script"] + p["expand from"]),
+    ("interpreter, imports and the sweep file", imports_wall),
     ("expanding the runs (each validated)", lambda p: p["expand"]),
     ("the simulation (compiled kernel, both cores)", lambda p: p["kernel"]),
     ("the batches' set-up (per-run arrays, random streams, leader path; each before its chunk's kernel)",
@@ -288,19 +303,10 @@ def bound_verdict(repeats: Sequence[dict[str, float]], p: dict[str, float]) -> s
             "overlapped, though the imports come before the runs and the figures after them.")
 
 
-def before_kernel(p: dict[str, float]) -> float:
-    """Repeat ``p``'s wall time before its kernel's first call: nothing of the simulation can run yet."""
-    return p["wall"] - p["script"] + p["kernel from"]
-
-
-def after_kernel(p: dict[str, float]) -> float:
-    """Repeat ``p``'s wall time after its kernel's last call: what needs every run's results."""
-    return p["script"] - p["kernel to"]
-
-
-def imports_wall(p: dict[str, float]) -> float:
-    """Repeat ``p``'s interpreter, imports and sweep file (the first of :data:`PHASES`)."""
-    return p["wall"] - p["script"] + p["expand from"]
+def with_range(of: Callable[[dict[str, float]], float], p: dict[str, float], repeats: Sequence[dict[str, float]]) -> str:
+    """``of(p)`` and, in brackets, its least and most over ``repeats`` (seconds, 2 decimals)."""
+    values = [of(r) for r in repeats]
+    return f"{of(p):.2f} ({min(values):.2f}-{max(values):.2f})"
 
 
 def ends_verdict(repeats: Sequence[dict[str, float]], loading: float) -> str:
@@ -318,8 +324,9 @@ def ends_verdict(repeats: Sequence[dict[str, float]], loading: float) -> str:
                 "the command's other imports, the first chunk's set-up, the last chunk's metrics and the tables; "
                 "and the CPU bound above still has to be met.")
     return (said + f": {'more than' if fixed > left else 'as much as'} the target leaves. The rest of the command "
-            f"before and after the kernel (the other imports, the first chunk's set-up, the last chunk's metrics, the tables; {max(ends - fixed, 0.0):.2f}× the "
-            "kernel) would have to take no time at all, and the CPU bound above still be met.")
+            "before and after the kernel (the other imports, the first chunk's set-up, the last chunk's metrics, "
+            f"the tables; {max(ends - fixed, 0.0):.2f}× the kernel) would have to take no time at all, and the CPU "
+            "bound above still be met.")
 
 
 def profile_compiled(B: int, duration: float, top: int = 10) -> list[tuple[str, float]]:
@@ -478,13 +485,12 @@ def main() -> None:
         "",
         "| CPU time of the sweep command (the repeat whose kernel ran fastest, the least disturbed; the range over the repeats) | s |",
         "|---|---|",
-        f"| the kernel (on both cores; its wall time {floor_of['kernel']:.2f} s) | {floor_of['kernel cpu']:.2f} "
-        f"({min(p['kernel cpu'] for p in serial):.2f}-{max(p['kernel cpu'] for p in serial):.2f}) |",
+        f"| the kernel (on both cores; its wall time {floor_of['kernel']:.2f} s) | "
+        f"{with_range(lambda p: p['kernel cpu'], floor_of, serial)} |",
         f"| the command's process besides (imports, numba's loading, expansion, set-up, metrics, rows, tables) "
-        f"| {floor_of['cpu own'] - floor_of['kernel cpu']:.2f} "
-        f"({min(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}-{max(p['cpu own'] - p['kernel cpu'] for p in serial):.2f}) |",
-        f"| the figures' processes (matplotlib's import and warm-up, five figures) | {floor_of['cpu figures']:.2f} "
-        f"({min(p['cpu figures'] for p in serial):.2f}-{max(p['cpu figures'] for p in serial):.2f}) |",
+        f"| {with_range(lambda p: p['cpu own'] - p['kernel cpu'], floor_of, serial)} |",
+        f"| the figures' processes (matplotlib's import and warm-up, five figures) | "
+        f"{with_range(lambda p: p['cpu figures'], floor_of, serial)} |",
         f"| all of it over {CORES} cores: the least wall time | {cpu_bound(floor_of) * floor_of['kernel']:.2f} |",
         f"| that least wall time ÷ the kernel's wall time | {cpu_bound(floor_of):.2f} "
         f"(median {float(np.median([cpu_bound(p) for p in serial])):.2f}, range {min(cpu_bound(p) for p in serial):.2f}-"
@@ -503,16 +509,13 @@ def main() -> None:
         "| before and after the simulation (the least disturbed repeat; the range over the repeats) | s |",
         "|---|---|",
         "| before the kernel's first call (interpreter, imports, sweep file, expansion, the first chunk's set-up) "
-        f"| {before_kernel(floor_of):.2f} ({min(map(before_kernel, serial)):.2f}-{max(map(before_kernel, serial)):.2f}) |",
-        f"| of it the interpreter, imports and sweep file | {imports_wall(floor_of):.2f} "
-        f"({min(map(imports_wall, serial)):.2f}-{max(map(imports_wall, serial)):.2f}) |",
-        f"| of it checking every run (expansion) | {floor_of['expand']:.2f} "
-        f"({min(p['expand'] for p in serial):.2f}-{max(p['expand'] for p in serial):.2f}) |",
+        f"| {with_range(before_kernel, floor_of, serial)} |",
+        f"| of it the interpreter, imports and sweep file | {with_range(imports_wall, floor_of, serial)} |",
+        f"| of it checking every run (expansion) | {with_range(lambda p: p['expand'], floor_of, serial)} |",
         f"| a new interpreter importing snpd and loading its kernels from the cache (above) | {warm:.2f} |",
         "| after the kernel's last call (the last chunk's metrics and rows, the tables, the figures) "
-        f"| {after_kernel(floor_of):.2f} ({min(map(after_kernel, serial)):.2f}-{max(map(after_kernel, serial)):.2f}) |",
-        f"| of it waiting for the figures (drawn on both cores) | {floor_of['figures']:.2f} "
-        f"({min(p['figures'] for p in serial):.2f}-{max(p['figures'] for p in serial):.2f}) |",
+        f"| {with_range(after_kernel, floor_of, serial)} |",
+        f"| of it waiting for the figures (drawn on both cores) | {with_range(lambda p: p['figures'], floor_of, serial)} |",
         f"| before and after together ÷ the kernel's wall time | "
         f"{(before_kernel(floor_of) + after_kernel(floor_of)) / floor_of['kernel']:.2f} |",
         f"| that loading, the expansion and the figures ÷ the kernel's wall time | "

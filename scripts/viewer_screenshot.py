@@ -12,6 +12,7 @@ page has stopped changing (two screenshots 2 s apart alike, at most 180 s).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 import subprocess
 import sys
@@ -23,6 +24,28 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 SHOTS = {"paper": "rerun_view.png", "camera": "rerun_view_camera.png"}
+
+
+def find_chromium() -> str | None:
+    """Debian's ``chromium`` (or ``chromium-browser``) on the PATH; None without it."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@contextlib.contextmanager
+def browser_page(url: str, chromium: str):
+    """A headless Chromium page at ``url``, 1600 x 900 (the README's screenshots), rendering in
+    software (no GPU here); the browser closes when the block ends. Needs ``playwright``."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=[
+            "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 900})
+            page.goto(url)
+            yield page
+        finally:
+            browser.close()
 
 
 def recording(kind: str, work: Path) -> Path:
@@ -38,28 +61,19 @@ def recording(kind: str, work: Path) -> Path:
 
 
 def screenshot(rrd: Path, out: Path, chromium: str) -> None:
-    from playwright.sync_api import sync_playwright
-
     from snpd.report.rerun_server import web_viewer
 
     with web_viewer(rrd, "viewer_screenshot.py") as viewer:
         if viewer is None:
             raise SystemExit("the web viewer did not start")
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=chromium, args=[
-                "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
-            try:
-                page = browser.new_page(viewport={"width": 1600, "height": 900})
-                page.goto(viewer.url)
-                deadline, last = time.monotonic() + 180, b""
-                while True:
-                    time.sleep(2)
-                    shot = page.screenshot()
-                    if shot == last or time.monotonic() > deadline:
-                        break
-                    last = shot
-            finally:
-                browser.close()
+        with browser_page(viewer.url, chromium) as page:
+            deadline, last = time.monotonic() + 180, b""
+            while True:
+                time.sleep(2)
+                shot = page.screenshot()
+                if shot == last or time.monotonic() > deadline:
+                    break
+                last = shot
     out.write_bytes(shot)
 
 
@@ -68,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", choices=list(SHOTS), help="only this screenshot")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "figures", help="folder for the PNGs")
     args = ap.parse_args(argv)
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    chromium = find_chromium()
     if chromium is None:
         ap.error("needs Chromium (Debian: apt-get install chromium)")
     with tempfile.TemporaryDirectory() as work:

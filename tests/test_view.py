@@ -4,6 +4,7 @@ headless Chromium. Tests that need rerun-sdk (the optional ``snpd[view]`` extra)
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import signal
@@ -262,7 +263,19 @@ def test_serve_listens_on_loopback_only_and_stops_with_snpd(reproduced: Path, tm
 
 # --- the web viewer in headless Chromium -------------------------------------------------------
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _screenshots():
+    """scripts/viewer_screenshot.py, whose headless Chromium the README's screenshots are taken with."""
+    spec = importlib.util.spec_from_file_location("viewer_screenshot", ROOT / "scripts" / "viewer_screenshot.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+SCREENSHOTS = _screenshots()
+CHROMIUM = SCREENSHOTS.find_chromium()
 
 
 def _near(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> int:
@@ -280,8 +293,8 @@ def test_served_web_viewer_shows_the_recording(reproduced: Path, tmp_path: Path)
     pytest.importorskip("rerun", reason=NEEDS_RERUN)
     if CHROMIUM is None:
         pytest.skip("needs Chromium (Debian: apt-get install chromium) to open the web viewer")
-    sync_playwright = pytest.importorskip("playwright.sync_api", reason="needs the playwright package to drive "
-                                          "Chromium (pip install playwright; its own browsers are not needed)").sync_playwright
+    pytest.importorskip("playwright.sync_api", reason="needs the playwright package to drive "
+                        "Chromium (pip install playwright; its own browsers are not needed)")
     from PIL import Image
 
     proc = _serve(reproduced, tmp_path)
@@ -289,30 +302,23 @@ def test_served_web_viewer_shows_the_recording(reproduced: Path, tmp_path: Path)
     try:
         url = _address(proc)
         assert url.startswith("http://127.0.0.1:")
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=[
-                "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
-            try:
-                page = browser.new_page(viewport={"width": 1600, "height": 900})
-                page.goto(url)
-                # the viewer draws into a canvas: wait (generously: software rendering on a shared
-                # machine) until the floor and the plots show the runs' colours
-                deadline = time.monotonic() + 180
-                while True:
-                    page.screenshot(path=str(shot))
-                    img = np.asarray(Image.open(shot).convert("RGB"))
-                    h, w = img.shape[:2]
-                    floor, plots = img[int(0.08 * h):int(0.8 * h), :int(0.42 * w)], img[int(0.08 * h):int(0.8 * h), int(0.5 * w):]
-                    seen = {
-                        # the robots' colours, red being in no part of the viewer's own screens
-                        "floor: leader": _near(floor, (40, 40, 40)), "floor: follower": _near(floor, (214, 39, 40)),
-                        "plots: regularized": _near(plots, (31, 119, 180)), "plots: unregularized": _near(plots, (214, 39, 40)),
-                    }
-                    if min(seen.values()) >= 200 or time.monotonic() > deadline:
-                        break
-                    time.sleep(2)
-            finally:
-                browser.close()
+        with SCREENSHOTS.browser_page(url, CHROMIUM) as page:
+            # the viewer draws into a canvas: wait (generously: software rendering on a shared
+            # machine) until the floor and the plots show the runs' colours
+            deadline = time.monotonic() + 180
+            while True:
+                page.screenshot(path=str(shot))
+                img = np.asarray(Image.open(shot).convert("RGB"))
+                h, w = img.shape[:2]
+                floor, plots = img[int(0.08 * h):int(0.8 * h), :int(0.42 * w)], img[int(0.08 * h):int(0.8 * h), int(0.5 * w):]
+                seen = {
+                    # the robots' colours, red being in no part of the viewer's own screens
+                    "floor: leader": _near(floor, (40, 40, 40)), "floor: follower": _near(floor, (214, 39, 40)),
+                    "plots: regularized": _near(plots, (31, 119, 180)), "plots: unregularized": _near(plots, (214, 39, 40)),
+                }
+                if min(seen.values()) >= 200 or time.monotonic() > deadline:
+                    break
+                time.sleep(2)
         assert min(seen.values()) >= 200, f"the viewer did not show the recording (pixels of each colour {seen}); see {shot}"
         assert floor.std() > 10 and plots.std() > 10  # not one flat colour
     finally:

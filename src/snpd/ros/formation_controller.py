@@ -65,7 +65,7 @@ from snpd.ros import conversions as cv
 from snpd.ros.consensus_steps import ConsensusSteps
 from snpd.ros.ignored_commands import watch_odometry
 from snpd.ros.markers import LIFETIME, MARKER_RATE, FormationMarkers
-from snpd.ros.runtime import LATCHED, SnpdNode, flush_wait, run_node
+from snpd.ros.runtime import LATCHED, SnpdNode, flush_wait, run_node, spread_ms
 from snpd.ros.safety import PoseGate, formation_message, is_stale, shorten, with_switch
 from snpd.ros.settings import Settings
 
@@ -385,9 +385,7 @@ class FormationControllerNode(SnpdNode):
             flush_wait(0.02)
         self.get_logger().info("shutdown: zero velocity sent to " + ", ".join(self.followers))
         if self.marker_times:  # what drawing the formation costs the loop (its callbacks share one thread)
-            a = np.asarray(self.marker_times) * 1e3
-            self.get_logger().info(f"markers: {a.size} arrays, per array median {np.median(a):.2f} ms, "
-                                   f"p99 {np.percentile(a, 99):.2f} ms")
+            self.get_logger().info(f"markers: {len(self.marker_times)} arrays, per array {spread_ms(self.marker_times, 2)}")
         self.marker_pub.publish(cv.delete_markers_msg())  # after the zeros: those come first
         flush_wait(0.25)
 

@@ -46,7 +46,7 @@ from sensor_msgs.msg import CompressedImage
 from snpd.experiments.config import ConfigError
 from snpd.ros import conversions as cv
 from snpd.ros.images import BadInput, Intrinsics
-from snpd.ros.runtime import SnpdNode, run_node
+from snpd.ros.runtime import SnpdNode, run_node, spread_ms
 from snpd.ros.settings import load_factory
 from snpd.vision.settings import VisionSettings
 
@@ -194,8 +194,7 @@ class LocalizerNode(SnpdNode):
 
     @staticmethod
     def _summary(times: list[float]) -> str:
-        a = np.asarray(times) * 1e3
-        return f"{a.size} frames, median {np.median(a):.1f} ms, p99 {np.percentile(a, 99):.1f} ms, max {a.max():.1f} ms"
+        return f"{len(times)} frames, {spread_ms(times, peak=True)}"
 
     def _stats(self) -> None:
         if self.times:
@@ -206,7 +205,7 @@ class LocalizerNode(SnpdNode):
     def on_shutdown(self) -> None:
         self.all_times += self.times
         if self.all_times:
-            cb = (f"; image callback to poses published: {self._summary(self.callback_times).split(', ', 1)[1]}"
+            cb = (f"; image callback to poses published: {spread_ms(self.callback_times, peak=True)}"
                   if self.callback_times else "")
             self.get_logger().info(f"locate time over the run: {self._summary(self.all_times)}{cb}; {self.published} poses published")
         if self.detections_pub is not None:

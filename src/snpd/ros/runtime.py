@@ -1,5 +1,6 @@
 """What every snpd node shares: settings from the config file + ROS parameters, a validating
-set-parameters callback, rate-limited warnings, and a ``main`` that shuts down safely.
+set-parameters callback, rate-limited warnings, a ``main`` that shuts down safely, and how a node
+logs what its own work cost.
 
 A node process handles SIGINT and SIGTERM itself (rclpy's own handlers would shut the context down
 before the node could publish its last, zero, command): the signal ends the spin loop, then
@@ -12,8 +13,9 @@ import os
 import signal
 import sys
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
@@ -196,3 +198,11 @@ def _executor():
 def flush_wait(seconds: float) -> None:
     """Give the middleware time to deliver the last messages before the node goes away."""
     time.sleep(seconds)
+
+
+def spread_ms(seconds: Sequence[float], digits: int = 1, peak: bool = False) -> str:
+    """``"median X ms, p99 Y ms"`` (``peak``: and ``", max Z ms"``) of durations in seconds: how the
+    nodes log what their work cost them (tests and scripts/measure_ros_graph.py read these lines)."""
+    a = np.asarray(seconds) * 1e3
+    text = f"median {np.median(a):.{digits}f} ms, p99 {np.percentile(a, 99):.{digits}f} ms"
+    return text + (f", max {a.max():.{digits}f} ms" if peak else "")

@@ -41,7 +41,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from snpd.checks import wrap_angle
 from snpd.ros import conversions as cv
-from snpd.ros.runtime import SnpdNode, run_node
+from snpd.ros.runtime import SnpdNode, run_node, spread_ms
 from snpd.ros.settings import load_factory
 from snpd.experiments.build import wire
 from snpd.sim.measurement import NoisyPoses
@@ -165,8 +165,7 @@ class TwinNode(SnpdNode):
 
     def on_shutdown(self) -> None:
         if self.camera_kind == "render" and self.render_times:
-            a = np.asarray(self.render_times) * 1e3
-            self.get_logger().info(f"render time: {a.size} frames, median {np.median(a):.1f} ms, p99 {np.percentile(a, 99):.1f} ms")
+            self.get_logger().info(f"render time: {len(self.render_times)} frames, {spread_ms(self.render_times)}")
 
     def _odom(self) -> None:
         self._physics()
