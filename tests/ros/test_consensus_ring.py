@@ -314,7 +314,12 @@ def test_a_lost_robot_in_the_twin_stops_the_followers_that_hear_it(tmp_path, ros
             # while the lead robot still drives (it stops 14 s after its start, tb3_3 is lost after 3 s)
             on = after[(after[:, 3] > last + 1.0) & (after[:, 3] < last + 6.0)]
             print(f"tb3_1 after tb3_3 was lost: {len(on)} commands in 5 s, v {on[:, 1].min():.3f}..{on[:, 1].max():.3f} m/s")
-            assert len(on) > 60 and np.all(np.abs(on[:, 1]) > 0.02), "tb3_1, which does not hear tb3_3, stopped"
+            # not stopped: no zero (the safety stop's exact (0, 0)) among its commands, and driving. Not
+            # |v| > 0.02 throughout: its transient can still be running here (the followers move while
+            # the leader waits for readiness, as long as discovery takes), v dipping to 0.013 m/s in one run
+            stopped = (on[:, 1] == 0.0) & (on[:, 2] == 0.0)
+            assert len(on) > 60 and not stopped.any() and np.median(np.abs(on[:, 1])) > 0.02, \
+                "tb3_1, which does not hear tb3_3, stopped"
             continue
         zero = np.flatnonzero((after[:, 1] == 0.0) & (after[:, 2] == 0.0))
         assert zero.size, f"{f}: no zero after tb3_3 was lost"
