@@ -195,6 +195,14 @@ def test_localizer_rejects_bad_images_and_camera_info(tmp_path, ros_env):
             img_pub.publish(image)
             _spin_for(node, 0.15)
 
+        # the graph shows the localizer's subscriptions before its readers have matched these
+        # publishers (a best-effort image sent then is lost): valid frames until one gives a pose
+        k = 0
+        while not poses:
+            assert time.monotonic() < deadline + 15, "no pose from a valid image"
+            k += 1
+            send(cv.camera_info_msg(good, 0.01 * k), cv.image_msg(img, 0.01 * k), 0.01 * k)
+        poses.clear()
         bad_info = cv.camera_info_msg(good, 1.0)
         bad_info.k = [0.0] * 9
         send(bad_info, cv.image_msg(img, 1.0), 1.0)          # zero focal length: no pose
